@@ -1,0 +1,158 @@
+"""Hip-torque laws and the heel-impulse law (6).
+
+Torque laws map the measured step-start state ``s = (theta0, theta_dot0, gamma0, gamma_dot0)``
+to the constant hip torque of the step:
+
+- ``paper``: (11)-(12) exactly as printed, from ``x_k = theta_dot0`` and ``y_k = gamma_dot0``
+  alone (they assume ``theta0 = beta/2, gamma0 = -beta/2`` and the linear plant).
+- ``measured``: the derivation of (11)-(12) redone from the linear solution (10) for the
+  measured start state; equal to ``paper`` when the state is exactly nominal.
+- ``exact``: the constant u that puts the swing leg at ``gamma = +beta/2`` at the instant
+  of heel strike on the plant being simulated: the closed form on the linear plant (where it
+  is ``measured``), Newton's method on the plant's own integrator otherwise. The controller
+  holding this law holds its own copy of the plant model.
+
+No ROS here: the controller node is a thin adapter around these functions.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from biped_sim import integrator
+from biped_sim.hybrid import StepInfeasible
+from biped_sim.params import TORQUE_LAWS, WalkerParams
+from biped_sim.plants import plant_id
+
+
+def impulse(theta_dot_minus: float, params: WalkerParams) -> float:
+    """Heel impulse (6): ``p = a (theta_dot^-)^2 + c``."""
+    return params.impulse_gain_a * theta_dot_minus ** 2 + params.impulse_offset_c
+
+
+def paper_step_time(x: float, beta: float) -> float:
+    """(11): ``tau = ln((2 x - beta) / (2 x + beta))``; NaN where the ratio is not positive."""
+    ratio = (2.0 * x - beta) / (2.0 * x + beta) if 2.0 * x + beta != 0.0 else math.inf
+    return math.log(ratio) if 0.0 < ratio < math.inf else math.nan
+
+
+def _torque_for_time(tau: float, beta: float, theta0: float, theta_dot0: float,
+                     gamma0: float, gamma_dot0: float) -> float:
+    """u with gamma(tau) = +beta/2 on the linear swing leg (10), given theta(tau) = -beta/2.
+
+    From (10) generalised: ``gamma(t) = (gamma0 - theta0/2 - u) cos t
+    + (gamma_dot0 - theta_dot0/2) sin t + theta(t)/2 + u``.
+    """
+    one_minus_cos = 1.0 - math.cos(tau)
+    if not one_minus_cos > 1e-300:
+        raise StepInfeasible(f"1 - cos(tau) = {one_minus_cos:.3g}: tau = {tau:.6g} is a multiple "
+                             "of 2 pi and (12) has no finite torque")
+    return (0.75 * beta - (gamma0 - 0.5 * theta0) * math.cos(tau)
+            - (gamma_dot0 - 0.5 * theta_dot0) * math.sin(tau)) / one_minus_cos
+
+
+def paper_torque(start: np.ndarray, params: WalkerParams) -> float:
+    """(11)-(12) as printed, from ``x_k = start[1]`` and ``y_k = start[3]`` alone.
+
+    ``u = [(3 beta/4)(cos tau + 1) - (y_k - x_k/2) sin tau] / (1 - cos tau)``.
+    """
+    beta = params.strike_angle
+    x, y = float(start[1]), float(start[3])
+    tau = paper_step_time(x, beta)
+    if not math.isfinite(tau):
+        raise StepInfeasible(f"(11) has no step time: (2 x_k - beta)/(2 x_k + beta) with "
+                             f"x_k={x:.6g} is not > 0 (the linear stance leg never reaches "
+                             f"theta = -beta/2)")
+    return _torque_for_time(tau, beta, 0.5 * beta, x, -0.5 * beta, y)
+
+
+def linear_step_time(theta0: float, theta_dot0: float, beta: float) -> float:
+    """Smallest t > 0 with theta(t) = -beta/2 on the linear stance leg (10), general start.
+
+    ``theta(t) = A e^t + B e^-t``, ``A = (theta0 + theta_dot0)/2``, ``B = (theta0 - theta_dot0)/2``;
+    with ``z = e^t``: ``A z^2 + (beta/2) z + B = 0``. Reduces to (11) at ``theta0 = beta/2``.
+    """
+    A = 0.5 * (theta0 + theta_dot0)
+    B = 0.5 * (theta0 - theta_dot0)
+    h = 0.5 * beta
+    if 2.0 * theta0 + beta <= 0.0:
+        raise StepInfeasible(f"theta0={theta0:.6g} starts on or past the strike surface")
+    roots = []
+    if A == 0.0:
+        if B != 0.0:
+            roots.append(-B / h)
+    else:
+        disc = h * h - 4.0 * A * B
+        if disc < 0.0:
+            raise StepInfeasible(f"the linear stance leg from (theta0, theta_dot0)=({theta0:.6g}, "
+                                 f"{theta_dot0:.6g}) never reaches theta = -beta/2")
+        sq = math.sqrt(disc)
+        # numerically stable pair of roots of A z^2 + h z + B
+        q = -0.5 * (h + math.copysign(sq, h))
+        roots.append(q / A)
+        if q != 0.0:
+            roots.append(B / q)
+    times = [math.log(z) for z in roots if z > 1.0 and math.isfinite(z)]
+    if not times:
+        raise StepInfeasible(f"the linear stance leg from (theta0, theta_dot0)=({theta0:.6g}, "
+                             f"{theta_dot0:.6g}) never reaches theta = -beta/2")
+    return min(times)
+
+
+def measured_torque(start: np.ndarray, params: WalkerParams) -> float:
+    """(11)-(12) redone from (10) for the measured start state (all four components)."""
+    beta = params.strike_angle
+    th0, thd0, ga0, gad0 = (float(v) for v in start)
+    tau = linear_step_time(th0, thd0, beta)
+    return _torque_for_time(tau, beta, th0, thd0, ga0, gad0)
+
+
+def exact_torque(start: np.ndarray, params: WalkerParams, *,
+                 step: float = integrator.DEFAULT_STEP, t_max: float = integrator.DEFAULT_T_MAX,
+                 tol: float = 1e-13, max_iter: int = 30) -> float:
+    """The constant u with ``gamma = +beta/2`` at heel strike on ``params.plant``.
+
+    Linear plant: the closed form (:func:`measured_torque`). Other plants: Newton's method on
+    ``gamma^-(u) - beta/2`` with the derivative from the variational equation; the strike time
+    does not depend on u (the stance equation does not involve it).
+    """
+    if params.plant == "linear":
+        return measured_torque(start, params)
+    beta = params.strike_angle
+    pid = plant_id(params.plant)
+    try:
+        u = measured_torque(start, params)
+    except StepInfeasible:
+        u = 0.0
+    s = np.asarray(start, dtype=float)
+    for _ in range(max_iter):
+        status, tau, y = integrator.swing_to_strike(pid, s, u, beta, step=step, t_max=t_max,
+                                                    sensitivity=True)
+        if status != integrator.STRIKE:
+            raise StepInfeasible(f"no heel strike to aim at: {integrator.STATUS_TEXT[status]} "
+                                 f"(t={tau:.6g})")
+        r = y[2] - 0.5 * beta
+        if abs(r) <= tol:
+            return u
+        if y[4] == 0.0 or not math.isfinite(y[4]):
+            raise StepInfeasible(f"d gamma/d u = {y[4]!r} at the strike: the torque cannot place "
+                                 "the swing leg")
+        u -= r / y[4]
+        if not math.isfinite(u):
+            break
+    raise StepInfeasible(f"Newton's method for the exact torque did not converge (u={u!r})")
+
+
+TORQUE_LAW_FUNCTIONS: dict[str, Callable[..., float]] = {
+    "paper": paper_torque, "measured": measured_torque, "exact": exact_torque}
+assert tuple(TORQUE_LAW_FUNCTIONS) == TORQUE_LAWS
+
+
+def torque_law(name: str) -> Callable[..., float]:
+    """The torque law called ``name`` (``paper``, ``measured`` or ``exact``)."""
+    try:
+        return TORQUE_LAW_FUNCTIONS[name]
+    except KeyError:
+        raise ValueError(f"torque_law={name!r} is not accepted: one of {', '.join(TORQUE_LAWS)}") from None

@@ -1,0 +1,221 @@
+"""Compiled swing-phase integrator with exact heel-strike location.
+
+The swing phase of every plant is integrated with the 8th-order Dormand-Prince
+tableau (DOP853, the coefficients of ``scipy.integrate.DOP853``) at a fixed step
+``h``; the step that crosses the guard ``g = 2 theta + beta = 0`` is then shortened
+by a safeguarded Newton iteration on its length, so that ``|g| <= 1e-14`` at the
+returned strike state. Because the stance equation does not involve gamma or u,
+the strike time depends only on the stance leg.
+
+Alongside the state the kernel optionally carries the sensitivities
+``(d gamma / d u, d gamma_dot / d u)`` (variational equation), which the ``exact``
+torque law uses for Newton's method on u. RK methods commute with linearisation,
+so these are the exact derivatives of the discrete map, and Newton converges
+quadratically on it.
+
+Status codes returned by :func:`swing_to_strike` (see ``STATUS_TEXT``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from scipy.integrate._ivp import dop853_coefficients as _dop
+
+#: default fixed step, normalised time; see tests/test_integrator.py for the error it gives
+DEFAULT_STEP = 0.05
+#: default bound on one step's duration, normalised time (the paper's tau01 is 3.89)
+DEFAULT_T_MAX = 60.0
+
+STRIKE, FELL_BACK, TIMEOUT, NOT_FINITE, HIP_DOWN, START_PAST_GUARD = range(6)
+STATUS_TEXT = {
+    STRIKE: "heel strike",
+    FELL_BACK: "the stance leg stopped before midstance and fell back",
+    TIMEOUT: "no heel strike within the time bound",
+    NOT_FINITE: "the state became non-finite",
+    HIP_DOWN: "the stance leg reached the ground (|theta| >= pi/2)",
+    START_PAST_GUARD: "the step starts on or past the strike surface (2 theta + beta <= 0)",
+}
+
+_NS = _dop.N_STAGES                       # 12
+_A = np.ascontiguousarray(_dop.A[:_NS, :_NS], dtype=np.float64)
+_B = np.ascontiguousarray(_dop.B, dtype=np.float64)
+_C = np.ascontiguousarray(_dop.C[:_NS], dtype=np.float64)
+
+
+@njit(cache=True)
+def _deriv(plant, y, u, out, nsens):
+    """ds/dt of (7) [plant 0], (25) [1] or (1) [2]; with nsens=2 also the u-sensitivities."""
+    th = y[0]
+    thd = y[1]
+    ga = y[2]
+    gad = y[3]
+    if plant == 0:
+        thdd = th
+        gadd = th - ga + u
+        dfdg = -1.0
+    elif plant == 1:
+        thdd = th - th * th * th / 6.0
+        d = th - ga
+        gadd = thdd - ga - 0.5 * d * d * thdd + ga * ga * ga / 6.0 + u
+        dfdg = -1.0 + d * thdd + 0.5 * ga * ga
+    else:
+        thdd = math.sin(th)
+        d = th - ga
+        sd = math.sin(d)
+        cd = math.cos(d)
+        gadd = cd * thdd - thd * thd * sd - math.sin(ga) + u
+        dfdg = sd * thdd + thd * thd * cd - math.cos(ga)
+    out[0] = thd
+    out[1] = thdd
+    out[2] = gad
+    out[3] = gadd
+    if nsens:
+        out[4] = y[5]
+        out[5] = dfdg * y[4] + 1.0
+
+
+@njit(cache=True)
+def _rk_step(plant, y, u, h, nsens, A, B, K, ytmp, out):
+    """One DOP853 (8th-order) step of size h from y into out. K: (12, n) work array."""
+    n = 4 + nsens
+    ns = B.shape[0]
+    _deriv(plant, y, u, K[0], nsens)
+    for s in range(1, ns):
+        for j in range(n):
+            acc = 0.0
+            for r in range(s):
+                acc += A[s, r] * K[r, j]
+            ytmp[j] = y[j] + h * acc
+        _deriv(plant, ytmp, u, K[s], nsens)
+    for j in range(n):
+        acc = 0.0
+        for r in range(ns):
+            acc += B[r] * K[r, j]
+        out[j] = y[j] + h * acc
+
+
+@njit(cache=True)
+def _finite(y, n):
+    for j in range(n):
+        if not math.isfinite(y[j]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _swing_to_strike(plant, y0, u, beta, h, t_max, nsens, A, B):
+    n = 4 + nsens
+    K = np.empty((B.shape[0], n))
+    ytmp = np.empty(n)
+    y = y0.copy()
+    ynew = np.empty(n)
+    t = 0.0
+    g = 2.0 * y[0] + beta
+    if not (math.isfinite(u) and _finite(y, n)):
+        return NOT_FINITE, 0.0, y
+    if g <= 0.0:
+        return START_PAST_GUARD, 0.0, y
+    while t < t_max:
+        _rk_step(plant, y, u, h, nsens, A, B, K, ytmp, ynew)
+        if not _finite(ynew, n):
+            return NOT_FINITE, t, y
+        gnew = 2.0 * ynew[0] + beta
+        if gnew <= 0.0:
+            # the guard lies inside this step: Newton on the step length, kept in (lo, hi)
+            lo = 0.0
+            hi = h
+            dt = h * g / (g - gnew)
+            for _ in range(60):
+                _rk_step(plant, y, u, dt, nsens, A, B, K, ytmp, ynew)
+                gt = 2.0 * ynew[0] + beta
+                if gt == 0.0 or abs(gt) <= 1e-15:
+                    break
+                if gt > 0.0:
+                    lo = dt
+                else:
+                    hi = dt
+                slope = 2.0 * ynew[1]
+                cand = dt - gt / slope if slope != 0.0 else -1.0
+                if not (lo < cand < hi):
+                    cand = 0.5 * (lo + hi)
+                if cand == dt or hi - lo <= 1e-17:
+                    break
+                dt = cand
+            return STRIKE, t + dt, ynew.copy()
+        if ynew[1] >= 0.0:
+            return FELL_BACK, t + h, ynew.copy()
+        if abs(ynew[0]) >= 0.5 * math.pi:
+            return HIP_DOWN, t + h, ynew.copy()
+        for j in range(n):
+            y[j] = ynew[j]
+        g = gnew
+        t += h
+    return TIMEOUT, t, y
+
+
+@njit(cache=True)
+def _sample(plant, y0, u, times, h, A, B, out):
+    """States at the increasing sample times (times[0] >= 0) from y0 at t = 0; out: (len(times), 4)."""
+    K = np.empty((B.shape[0], 4))
+    ytmp = np.empty(4)
+    y = y0[:4].copy()
+    ynew = np.empty(4)
+    t = 0.0
+    for i in range(times.shape[0]):
+        target = times[i]
+        while t < target:
+            dt = min(h, target - t)
+            _rk_step(plant, y, u, dt, 0, A, B, K, ytmp, ynew)
+            for j in range(4):
+                y[j] = ynew[j]
+            if dt == target - t:
+                t = target
+            else:
+                t += dt
+        for j in range(4):
+            out[i, j] = y[j]
+
+
+def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
+                    step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX,
+                    sensitivity: bool = False) -> tuple[int, float, np.ndarray]:
+    """Integrate one swing phase from ``state`` until heel strike ``2 theta + beta = 0``.
+
+    Parameters
+    ----------
+    plant : int
+        0 linear (7), 1 cubic (25), 2 nonlinear (1) (see :func:`biped_sim.plants.plant_id`).
+    state : ndarray, shape (4,)
+        Step-start state ``(theta, theta_dot, gamma, gamma_dot)``.
+    u : float
+        Constant hip torque of the step.
+    beta : float
+        Strike angle; the guard is ``2 theta + beta = 0`` (theta falling).
+    sensitivity : bool
+        Also return ``(d gamma/d u, d gamma_dot/d u)`` at the end, as entries 4 and 5.
+
+    Returns
+    -------
+    status : int
+        ``STRIKE`` or the reason the step failed (``STATUS_TEXT``).
+    t : float
+        Strike time (the step time tau) or the time the failure was seen.
+    state : ndarray, shape (4,) or (6,)
+        Pre-impact state at the strike (or the last state reached).
+    """
+    nsens = 2 if sensitivity else 0
+    y0 = np.zeros(4 + nsens)
+    y0[:4] = state
+    return _swing_to_strike(plant, y0, float(u), float(beta), float(step), float(t_max), nsens,
+                            _A, _B)
+
+
+def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,
+           step: float = DEFAULT_STEP) -> np.ndarray:
+    """States, shape (len(times), 4), of the swing phase at the increasing ``times`` (from t=0)."""
+    times = np.ascontiguousarray(times, dtype=np.float64)
+    out = np.empty((times.shape[0], 4))
+    _sample(plant, np.asarray(state, dtype=np.float64), float(u), times, float(step), _A, _B, out)
+    return out

@@ -1,0 +1,164 @@
+"""The one parameter table of the walker.
+
+Every user-facing way of setting a parameter (the ``biped-walk`` CLI, the ROS 2
+parameter descriptors of the nodes, the ``ros__parameters`` files in
+``msg_configs/``) is generated from :class:`WalkerParams`: its fields carry a
+description, a unit, a default (the paper's section 4) and an accepted range.
+
+Symbols (Zhou, Jiang & Jiang 2023): ``hip_mass`` = m_H, ``foot_mass`` = m,
+``leg_length`` = l, ``gravity`` = g, ``strike_angle`` = beta (inter-leg angle at
+heel strike, in radians -- see the README on why the paper's "0.4 deg" is
+0.4 rad), ``impulse_gain_a`` = a and ``impulse_offset_c`` = c of the impulse
+law (6) ``p = a (theta_dot^-)^2 + c``.
+
+In the paper's normalised time (``t / sqrt(l/g)``) neither ``gravity`` nor
+``foot_mass`` enters the equations: ``gravity`` only sets the time scale used
+at the ROS boundary (REP 103 SI units), ``foot_mass`` drops out because the
+model assumes ``m / m_H -> 0`` (it is validated to be below ``hip_mass``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterator, Mapping
+
+PLANTS = ("linear", "cubic", "nonlinear")
+TORQUE_LAWS = ("paper", "measured", "exact")
+
+
+def _param(default: Any, description: str, unit: str, low: float | None = None,
+           high: float | None = None, *, low_open: bool = False, high_open: bool = False,
+           choices: tuple[str, ...] | None = None, flag: str | None = None) -> Any:
+    """A dataclass field carrying the table's metadata (Drake's named_vector style)."""
+    return field(default=default, metadata=dict(
+        description=description, unit=unit, low=low, high=high, low_open=low_open,
+        high_open=high_open, choices=choices, flag=flag))
+
+
+@dataclass(frozen=True)
+class WalkerParams:
+    """Parameters of the semi-passive walker, validated at construction.
+
+    Raises
+    ------
+    ValueError
+        Naming the field, the value and the accepted range, for any value
+        outside its range (non-finite values included).
+    """
+
+    hip_mass: float = _param(10.0, "hip point mass m_H", "kg", 0.0, 1.0e4, low_open=True)
+    foot_mass: float = _param(1.0, "foot mass m (drops out: the model takes m/m_H -> 0)", "kg",
+                              0.0, 1.0e4)
+    leg_length: float = _param(1.0, "leg length l", "m", 0.0, 100.0, low_open=True)
+    gravity: float = _param(9.8, "gravitational acceleration g (sets the time scale sqrt(l/g))",
+                            "m/s^2", 0.0, 100.0, low_open=True)
+    strike_angle: float = _param(0.4, "inter-leg angle beta at heel strike (guard 2 theta + beta = 0)",
+                                 "rad", 0.0, 1.2, low_open=True, flag="beta")
+    impulse_gain_a: float = _param(117.0, "gain a of the impulse law (6) p = a theta_dot^2 + c (a > 0)",
+                                   "p per (rad/t_n)^2", 0.0, 1.0e5, low_open=True, flag="a")
+    impulse_offset_c: float = _param(-5.5, "offset c of the impulse law (6) (c < 0)",
+                                     "p (normalised impulse P/sqrt(l/g))", -1.0e5, 0.0,
+                                     high_open=True, flag="c")
+    plant: str = _param("linear", "swing-phase plant: linear (7), cubic (25) or nonlinear (1)",
+                        "", choices=PLANTS)
+    torque_law: str = _param("paper", "hip torque law: paper (11)-(12), measured (12 redone for the "
+                             "measured start state) or exact (root finding on the plant)", "",
+                             choices=TORQUE_LAWS, flag="law")
+    x0: float = _param(-0.21, "stance-leg angular velocity theta_dot at the start of step 0 "
+                       "(start state (beta/2, x0, -beta/2, cos(beta) x0))", "rad/t_n", -5.0, 5.0)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            check_value(f.name, getattr(self, f.name))
+        if self.foot_mass >= self.hip_mass:
+            raise ValueError(f"foot_mass={self.foot_mass!r} is not accepted: the model needs "
+                             f"foot_mass < hip_mass={self.hip_mass!r} (m/m_H << 1)")
+
+    # -- convenience --------------------------------------------------------------
+    def replace(self, **changes: Any) -> "WalkerParams":
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @property
+    def impulse_scale(self) -> float:
+        """``sin(beta) / (l m_H)``: the factor of p in the impact map (3) and the map (13)."""
+        return math.sin(self.strike_angle) / (self.leg_length * self.hip_mass)
+
+    @property
+    def time_scale(self) -> float:
+        """``sqrt(l/g)`` in seconds: one unit of the paper's normalised time."""
+        return math.sqrt(self.leg_length / self.gravity)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> "WalkerParams":
+        """Build from a mapping, refusing unknown keys with a clear message."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {', '.join(unknown)}; accepted: "
+                             f"{', '.join(sorted(known))}")
+        coerced = {k: coerce(k, v) for k, v in values.items()}
+        return cls(**coerced)
+
+
+def spec(name: str) -> dict[str, Any]:
+    """The metadata (description, unit, default, range, choices) of one field."""
+    for f in dataclasses.fields(WalkerParams):
+        if f.name == name:
+            return dict(f.metadata, name=name, default=f.default)
+    raise KeyError(name)
+
+
+def specs() -> Iterator[dict[str, Any]]:
+    """The metadata of every field, in table order."""
+    for f in dataclasses.fields(WalkerParams):
+        yield spec(f.name)
+
+
+def range_text(name: str) -> str:
+    """Human-readable accepted range of a field, e.g. ``(0, 10000]``."""
+    s = spec(name)
+    if s["choices"]:
+        return "one of " + ", ".join(s["choices"])
+    lo = "(" if s["low_open"] else "["
+    hi = ")" if s["high_open"] else "]"
+    return f"{lo}{s['low']:g}, {s['high']:g}{hi}"
+
+
+def coerce(name: str, value: Any) -> Any:
+    """Convert a user-supplied value (string, int, ...) to the field's type or raise ValueError."""
+    s = spec(name)
+    if s["choices"]:
+        return str(value)
+    if isinstance(value, bool):
+        raise ValueError(f"{name}={value!r} is not accepted: a number in {range_text(name)} is needed")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not accepted: a number in {range_text(name)} "
+                         "is needed") from None
+
+
+def check_value(name: str, value: Any) -> None:
+    """Raise ValueError naming ``name``, ``value`` and the accepted range if ``value`` is out of it."""
+    s = spec(name)
+    if s["choices"]:
+        if value not in s["choices"]:
+            raise ValueError(f"{name}={value!r} is not accepted: {range_text(name)}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}={value!r} is not accepted: a number in {range_text(name)} is needed")
+    v = float(value)
+    lo, hi = s["low"], s["high"]
+    ok = math.isfinite(v)
+    if ok and lo is not None:
+        ok = v > lo if s["low_open"] else v >= lo
+    if ok and hi is not None:
+        ok = v < hi if s["high_open"] else v <= hi
+    if not ok:
+        raise ValueError(f"{name}={value!r} is not accepted: the range is {range_text(name)} "
+                         f"{s['unit']}".rstrip())

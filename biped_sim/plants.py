@@ -1,0 +1,87 @@
+"""Swing-phase plants: the right-hand sides of (7), (25) and (1), and the stance energy.
+
+State layout, documented once for the whole package::
+
+    s = (theta, theta_dot, gamma, gamma_dot)   # (x1, x2, x3, x4) of the paper
+
+``theta`` is the stance leg's angle to the ground normal, ``gamma`` the swing
+leg's; time is the paper's normalised time ``t / sqrt(l/g)``; ``u`` is the hip
+torque, constant during a step.
+
+Plants (the paper prints the first term of the gamma equation of (1) and (7)
+as a first derivative; the solution (10) shows it is ``theta''``):
+
+- ``linear`` (7):    theta'' = theta;  gamma'' = theta - gamma + u
+- ``cubic`` (25):    theta'' = theta - theta^3/6;
+                     gamma'' = theta'' - gamma - (theta - gamma)^2 theta'' / 2 + gamma^3/6 + u
+- ``nonlinear`` (1): theta'' = sin(theta);
+                     gamma'' = cos(theta - gamma) theta'' - theta'^2 sin(theta - gamma) - sin(gamma) + u
+
+The stance equation never involves gamma or u: it is a conservative one-degree-of-
+freedom system with energy ``E = theta'^2 / 2 + V(theta)``.
+
+The compiled kernels in :mod:`biped_sim.integrator` implement the same formulas;
+:func:`rhs` here is the plain-numpy reference they are tested against.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import PLANTS
+
+PLANT_ID = {name: i for i, name in enumerate(PLANTS)}
+
+
+def plant_id(plant: str) -> int:
+    """Integer code of a plant name, as the compiled kernels take it."""
+    try:
+        return PLANT_ID[plant]
+    except KeyError:
+        raise ValueError(f"plant={plant!r} is not accepted: one of {', '.join(PLANTS)}") from None
+
+
+def stance_accel(plant: str, theta: float) -> float:
+    """theta'' of the stance leg: first line of (7), (25) or (1)."""
+    if plant == "linear":
+        return theta
+    if plant == "cubic":
+        return theta - theta ** 3 / 6.0
+    return math.sin(theta)
+
+
+def rhs(plant: str, s: np.ndarray, u: float) -> np.ndarray:
+    """Right-hand side ``ds/dt`` of the swing phase, shape (4,) -> (4,)."""
+    th, thd, ga, gad = s
+    thdd = stance_accel(plant, th)
+    if plant == "linear":                                   # (7)
+        gadd = th - ga + u
+    elif plant == "cubic":                                  # (25), scaling parameter 1
+        gadd = thdd - ga - 0.5 * (th - ga) ** 2 * thdd + ga ** 3 / 6.0 + u
+    else:                                                   # (1)
+        gadd = math.cos(th - ga) * thdd - thd ** 2 * math.sin(th - ga) - math.sin(ga) + u
+    return np.array([thd, thdd, gad, gadd])
+
+
+def stance_potential(plant: str, theta: float) -> float:
+    """V(theta) with ``theta'' = -dV/dtheta``: -theta^2/2, -theta^2/2 + theta^4/24, cos(theta)."""
+    if plant == "linear":
+        return -0.5 * theta ** 2
+    if plant == "cubic":
+        return -0.5 * theta ** 2 + theta ** 4 / 24.0
+    return math.cos(theta)
+
+
+def stance_energy(plant: str, theta: float, theta_dot: float) -> float:
+    """Energy of the stance leg, conserved during the swing phase for every plant."""
+    return 0.5 * theta_dot ** 2 + stance_potential(plant, theta)
+
+
+def midstance_speed(plant: str, beta: float) -> float:
+    """Smallest |theta_dot| at theta = beta/2 that carries the stance leg over midstance.
+
+    By conservation of the stance energy: ``x^2 / 2 > V(0) - V(beta/2)``.
+    For the linear plant this is ``beta/2``, the paper's condition (16) ``2 x + beta < 0``.
+    """
+    return math.sqrt(2.0 * (stance_potential(plant, 0.0) - stance_potential(plant, 0.5 * beta)))

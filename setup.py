@@ -1,0 +1,30 @@
+"""ament_python package: biped_sim (plant side, bags, analysis) and biped_controller."""
+from glob import glob
+
+from setuptools import setup
+
+package_name = "biped_walker"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=["biped_sim", "biped_controller"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/msg_configs", glob("msg_configs/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="biped dev",
+    maintainer_email="dev@biped.local",
+    description="Semi-passive biped under hip torque and heel impulse (Zhou, Jiang & Jiang 2023)",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    python_requires=">=3.11",
+    entry_points={
+        "console_scripts": [
+            "biped-walk = biped_sim.cli:entry",
+        ],
+    },
+)
