@@ -29,12 +29,12 @@ PAPER_VALUES = (
                      "(with +0.1919 it would be -0.637)"),
     Printed("tau01", 3.8940, 5e-5, "sec. 4, tau01 = 3.8940",
             misprint="not reproduced: (11) at x01 = -0.2083247 gives 3.892834 (rel. diff. 3e-4). "
-                     "(11) is ill-conditioned here (d tau/d x01 = 117.5): the printed value needs "
+                     "(11) is ill-conditioned here (d tau/d x01 = 117.7): the printed value needs "
                      "x01 = -0.208315, which still rounds to the printed -0.2083"),
     Printed("a1", 119.7092, 5e-5, "sec. 4 and Theorem 2, a1 = 119.7092"),
     Printed("cond17_lhs", -0.2526, 5e-5, "sec. 4, left side of (17) = -0.2526",
             misprint="not reproduced: (17) at our x01, y01, tau01 gives -0.253051; the printed "
-                     "tau01 = 3.8940 would give -0.25380, so no consistent input reproduces it"),
+                     "tau01 = 3.8940 would give -0.253455, so no consistent input reproduces it"),
     Printed("cond17_rhs", -0.2083, 5e-5, "sec. 4, right side of (17) = -0.2083"),
     Printed("cond16_lhs", -0.0133, 5e-5, "sec. 4, left side of (16) = -0.0133",
             misprint="not reproduced: the left side of (16) is 2 x01 + beta = -0.016649; -0.0133 "

@@ -92,11 +92,14 @@ def x01_at_a1(params: WalkerParams) -> float:
             / (params.leg_length * params.hip_mass * ((math.cos(beta) - 1.0) ** 2 - 4.0)))
 
 
-def period2_points(params: WalkerParams) -> tuple[float, float]:
-    """(22): the roots x03 (+ sign), x04 (- sign) of (21); NaN where they do not exist."""
+def period2_points(params: WalkerParams, a: Optional[float] = None) -> tuple[float, float]:
+    """(22): the roots x03 (+ sign), x04 (- sign) of (21); NaN where they do not exist.
+
+    ``a`` overrides ``params.impulse_gain_a`` (for sweeps beyond the table's range).
+    """
     beta = params.strike_angle
     cb = math.cos(beta)
-    G1 = params.impulse_gain_a * params.impulse_scale
+    G1 = (params.impulse_gain_a if a is None else a) * params.impulse_scale
     G2 = params.impulse_offset_c * params.impulse_scale
     disc = (cb + 1.0) ** 2 - 4.0 * (G1 * G2 + 1.0 + cb)
     if disc <= 0.0:
@@ -155,7 +158,7 @@ def feasible_a_range(params: WalkerParams, plant: str = "linear") -> tuple[float
     a_bif = a1(params)
 
     def g(a: float) -> float:
-        x03, _ = period2_points(params.replace(impulse_gain_a=a))
+        x03, _ = period2_points(params, a)
         return x03 + xc if math.isfinite(x03) else -xc
 
     lo = a_bif * (1.0 + 1e-12)

@@ -1,0 +1,97 @@
+"""The compiled integrator against closed form (10), scipy, energy conservation, the guard."""
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from biped_sim import integrator
+from biped_sim.hybrid import initial_state, swing
+from biped_sim.params import PLANTS, WalkerParams
+from biped_sim.plants import plant_id, rhs, stance_energy
+from biped_sim.theory import fixed_points, step_time
+
+P = WalkerParams()
+BETA = P.strike_angle
+X01 = fixed_points(P)[0]
+
+
+def closed_form(s0, u, t):
+    """(10) generalised to any start state (linear plant)."""
+    th0, thd0, ga0, gad0 = s0
+    th = 0.5 * (th0 + thd0) * math.exp(t) + 0.5 * (th0 - thd0) * math.exp(-t)
+    thd = 0.5 * (th0 + thd0) * math.exp(t) - 0.5 * (th0 - thd0) * math.exp(-t)
+    ga = (ga0 - th0 / 2 - u) * math.cos(t) + (gad0 - thd0 / 2) * math.sin(t) + th / 2 + u
+    gad = -(ga0 - th0 / 2 - u) * math.sin(t) + (gad0 - thd0 / 2) * math.cos(t) + thd / 2
+    return np.array([th, thd, ga, gad])
+
+
+@pytest.mark.parametrize("x0,u", [(X01, 0.0120612), (-0.25, 0.05), (-0.3, -0.1)])
+def test_linear_plant_matches_closed_form_10(x0, u):
+    s0 = initial_state(P, x0)
+    sw = swing(P, s0, u)
+    assert sw.ok
+    assert abs(sw.tau - step_time(x0, BETA)) < 1e-11, "strike time vs (11)"
+    err = np.max(np.abs(sw.strike - closed_form(s0, u, step_time(x0, BETA))))
+    assert err < 1e-11, f"strike state vs (10): {err:.2e}"
+    ts = np.linspace(0, sw.tau, 7)
+    traj = integrator.sample(0, s0, u, ts)
+    ref = np.array([closed_form(s0, u, t) for t in ts])
+    assert np.max(np.abs(traj - ref)) < 1e-11
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_guard_located_to_1e_14(plant):
+    sw = swing(P.replace(plant=plant), initial_state(P, X01), 0.01)
+    assert sw.ok and abs(2 * sw.strike[0] + BETA) <= 1e-14
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_stance_energy_conserved_in_swing(plant):
+    s0 = initial_state(P, -0.23)
+    sw = swing(P.replace(plant=plant), s0, 0.02)
+    e0 = stance_energy(plant, s0[0], s0[1])
+    e1 = stance_energy(plant, sw.strike[0], sw.strike[1])
+    assert abs(e1 - e0) < 1e-12, f"{plant}: energy drift {e1 - e0:.2e}"
+    # symmetric potential: theta_dot at -beta/2 equals theta_dot at +beta/2
+    assert abs(sw.strike[1] - s0[1]) < 1e-11
+
+
+@pytest.mark.parametrize("plant", ["cubic", "nonlinear"])
+def test_nonlinear_plants_match_scipy_to_1e_10(plant):
+    s0 = initial_state(P, X01)
+    u = 0.012
+
+    def guard(t, s, u):
+        return 2 * s[0] + BETA
+    guard.terminal, guard.direction = True, -1
+    ref = solve_ivp(lambda t, s, u: rhs(plant, s, u), (0, 20), s0, method="DOP853", args=(u,),
+                    events=guard, rtol=1e-13, atol=1e-14)
+    sw = swing(P.replace(plant=plant), s0, u)
+    assert abs(sw.tau - ref.t_events[0][0]) < 1e-10
+    assert np.max(np.abs(sw.strike - ref.y_events[0][0])) < 1e-10
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+def test_compiled_rhs_equals_reference_rhs(plant):
+    from biped_sim.integrator import _deriv
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        s = rng.uniform(-0.5, 0.5, 6)
+        out = np.empty(6)
+        _deriv(plant_id(plant), s, 0.3, out, 2)
+        assert np.allclose(out[:4], rhs(plant, s[:4], 0.3), rtol=0, atol=1e-15)
+
+
+def test_falls_are_reported_not_hidden():
+    s = initial_state(P, -0.19)                # |x| < beta/2: cannot pass midstance
+    sw = swing(P, s, 0.0)
+    assert sw.status == integrator.FELL_BACK and sw.strike[0] > 0
+    sw = swing(P, initial_state(P, 0.1), 0.0)  # moving backwards
+    assert sw.status == integrator.FELL_BACK
+    sw = swing(P, np.array([-0.3, -0.3, 0, 0]), 0.0)
+    assert sw.status == integrator.START_PAST_GUARD
+    sw = swing(P, initial_state(P, X01), math.nan)
+    assert sw.status == integrator.NOT_FINITE
+    sw = swing(P, initial_state(P, -0.2000001), 0.0, t_max=5.0)  # barely over: very long step
+    assert sw.status == integrator.TIMEOUT
