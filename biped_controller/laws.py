@@ -24,7 +24,7 @@ import numpy as np
 from biped_sim import integrator
 from biped_sim.hybrid import StepInfeasible
 from biped_sim.params import TORQUE_LAWS, WalkerParams
-from biped_sim.plants import plant_id
+from biped_sim.plants import linear_strike_time, plant_id
 
 
 def impulse(theta_dot_minus: float, params: WalkerParams) -> float:
@@ -69,36 +69,14 @@ def paper_torque(start: np.ndarray, params: WalkerParams) -> float:
 
 
 def linear_step_time(theta0: float, theta_dot0: float, beta: float) -> float:
-    """Smallest t > 0 with theta(t) = -beta/2 on the linear stance leg (10), general start.
-
-    ``theta(t) = A e^t + B e^-t``, ``A = (theta0 + theta_dot0)/2``, ``B = (theta0 - theta_dot0)/2``;
-    with ``z = e^t``: ``A z^2 + (beta/2) z + B = 0``. Reduces to (11) at ``theta0 = beta/2``.
-    """
-    A = 0.5 * (theta0 + theta_dot0)
-    B = 0.5 * (theta0 - theta_dot0)
-    h = 0.5 * beta
+    """(11) generalised to any start state (:func:`biped_sim.plants.linear_strike_time`)."""
     if 2.0 * theta0 + beta <= 0.0:
         raise StepInfeasible(f"theta0={theta0:.6g} starts on or past the strike surface")
-    roots = []
-    if A == 0.0:
-        if B != 0.0:
-            roots.append(-B / h)
-    else:
-        disc = h * h - 4.0 * A * B
-        if disc < 0.0:
-            raise StepInfeasible(f"the linear stance leg from (theta0, theta_dot0)=({theta0:.6g}, "
-                                 f"{theta_dot0:.6g}) never reaches theta = -beta/2")
-        sq = math.sqrt(disc)
-        # numerically stable pair of roots of A z^2 + h z + B
-        q = -0.5 * (h + math.copysign(sq, h))
-        roots.append(q / A)
-        if q != 0.0:
-            roots.append(B / q)
-    times = [math.log(z) for z in roots if z > 1.0 and math.isfinite(z)]
-    if not times:
+    tau = linear_strike_time(theta0, theta_dot0, beta)
+    if not math.isfinite(tau):
         raise StepInfeasible(f"the linear stance leg from (theta0, theta_dot0)=({theta0:.6g}, "
                              f"{theta_dot0:.6g}) never reaches theta = -beta/2")
-    return min(times)
+    return tau
 
 
 def measured_torque(start: np.ndarray, params: WalkerParams) -> float:

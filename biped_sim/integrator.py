@@ -144,7 +144,8 @@ def _swing_to_strike(plant, y0, u, beta, h, t_max, nsens, A, B):
                     break
                 dt = cand
             return STRIKE, t + dt, ynew.copy()
-        if ynew[1] >= 0.0:
+        if ynew[1] >= 0.0 and ynew[0] >= 0.0:
+            # moving backwards behind midstance: theta'' has the sign of theta, no way back
             return FELL_BACK, t + h, ynew.copy()
         if abs(ynew[0]) >= 0.5 * math.pi:
             return HIP_DOWN, t + h, ynew.copy()
@@ -210,6 +211,40 @@ def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
     y0[:4] = state
     return _swing_to_strike(plant, y0, float(u), float(beta), float(step), float(t_max), nsens,
                             _A, _B)
+
+
+def _linear_strike(state: np.ndarray, u: float, beta: float, t_max: float):
+    """Closed-form swing phase of the linear plant (10)-(11), general start state."""
+    from .plants import linear_state, linear_strike_time
+    th0, thd0 = float(state[0]), float(state[1])
+    if not (math.isfinite(u) and all(math.isfinite(float(v)) for v in state)):
+        return NOT_FINITE, 0.0, np.array(state, dtype=float)
+    if 2.0 * th0 + beta <= 0.0:
+        return START_PAST_GUARD, 0.0, np.array(state, dtype=float)
+    if abs(th0) >= 0.5 * math.pi:
+        return HIP_DOWN, 0.0, np.array(state, dtype=float)
+    tau = linear_strike_time(th0, thd0, beta)
+    if not math.isfinite(tau):
+        A, B = 0.5 * (th0 + thd0), 0.5 * (th0 - thd0)
+        t_turn = 0.5 * math.log(B / A) if A * B > 0.0 and B / A > 1.0 else 0.0
+        return FELL_BACK, t_turn, np.array(linear_state(state, u, t_turn))
+    if tau > t_max:
+        return TIMEOUT, t_max, np.array(linear_state(state, u, t_max))
+    out = np.array(linear_state(state, u, tau))
+    out[0] = -0.5 * beta            # on the guard by construction of tau
+    return STRIKE, tau, out
+
+
+def strike(plant: int, state: np.ndarray, u: float, beta: float, *,
+           step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX) -> tuple[int, float, np.ndarray]:
+    """Swing to heel strike: the closed form (10)-(11) on the linear plant, the kernel otherwise.
+
+    Same contract as :func:`swing_to_strike` (without sensitivities); the closed form is
+    tested against the integrator in tests/test_integrator.py.
+    """
+    if plant == 0:
+        return _linear_strike(state, float(u), float(beta), float(t_max))
+    return swing_to_strike(plant, state, u, beta, step=step, t_max=t_max)
 
 
 def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,

@@ -85,3 +85,44 @@ def midstance_speed(plant: str, beta: float) -> float:
     For the linear plant this is ``beta/2``, the paper's condition (16) ``2 x + beta < 0``.
     """
     return math.sqrt(2.0 * (stance_potential(plant, 0.0) - stance_potential(plant, 0.5 * beta)))
+
+
+def linear_strike_time(theta0: float, theta_dot0: float, beta: float) -> float:
+    """Smallest t > 0 with theta(t) = -beta/2 on the linear stance leg (10); NaN if none.
+
+    ``theta(t) = A e^t + B e^-t``, ``A = (theta0 + theta_dot0)/2``, ``B = (theta0 - theta_dot0)/2``;
+    with ``z = e^t``: ``A z^2 + (beta/2) z + B = 0``. Reduces to (11) at ``theta0 = beta/2``.
+    """
+    A = 0.5 * (theta0 + theta_dot0)
+    B = 0.5 * (theta0 - theta_dot0)
+    h = 0.5 * beta
+    if not 2.0 * theta0 + beta > 0.0:
+        return math.nan
+    roots = []
+    if A == 0.0:
+        if B != 0.0:
+            roots.append(-B / h)
+    else:
+        disc = h * h - 4.0 * A * B
+        if disc < 0.0:
+            return math.nan
+        q = -0.5 * (h + math.copysign(math.sqrt(disc), h))    # stable pair of roots
+        roots.append(q / A)
+        if q != 0.0:
+            roots.append(B / q)
+    times = [math.log(z) for z in roots if 1.0 < z < math.inf]
+    return min(times) if times else math.nan
+
+
+def linear_state(state, u: float, t: float) -> tuple[float, float, float, float]:
+    """The linear plant's swing phase (10), generalised to any start state: the state at t.
+
+    ``gamma(t) = (gamma0 - theta0/2 - u) cos t + (gamma_dot0 - theta_dot0/2) sin t + theta(t)/2 + u``.
+    """
+    th0, thd0, ga0, gad0 = (float(v) for v in state)
+    ep, em = math.exp(t), math.exp(-t)
+    th = 0.5 * (th0 + thd0) * ep + 0.5 * (th0 - thd0) * em
+    thd = 0.5 * (th0 + thd0) * ep - 0.5 * (th0 - thd0) * em
+    C, D = ga0 - 0.5 * th0 - u, gad0 - 0.5 * thd0
+    ct, st = math.cos(t), math.sin(t)
+    return th, thd, C * ct + D * st + 0.5 * th + u, -C * st + D * ct + 0.5 * thd

@@ -6,7 +6,7 @@ taken from the period-1 fixed point ``(beta/2, x01, -beta/2, cos(beta) x01)`` (p
 beta = 0.4, a = 117, c = -5.5), measured side by side in one run:
 
 - ours:      the law of :mod:`biped_controller.laws` + the compiled DOP853 kernel
-             :func:`biped_sim.integrator.swing_to_strike` + impulse (6) + impact map (5);
+             :func:`biped_sim.integrator.strike` (closed form (10) on the linear plant, the compiled DOP853 kernel otherwise) + impulse (6) + impact map (5);
 - baseline:  the same law formula (paper, measured) or ``scipy.optimize.brentq`` on u (exact)
              around ``scipy.integrate.solve_ivp(method="DOP853")`` with ``biped_sim.plants.rhs``
              and a terminal event on ``2 theta + beta = 0``; rtol = atol and the brentq xtol
@@ -23,7 +23,7 @@ cold compile is measured in a subprocess with an empty ``NUMBA_CACHE_DIR``. Fina
 steps per second of a ``hybrid.walk`` with the exact law are measured on each plant.
 
 Example:
-    .venv/bin/python scripts/bench_core.py                       # the default run (~40 s)
+    .venv/bin/python scripts/bench_core.py                       # the default run (~45 s)
     .venv/bin/python scripts/bench_core.py --repeats 3 --walk-steps 2000 --json /tmp/bench.json
 """
 from __future__ import annotations
@@ -74,7 +74,7 @@ T_MAX = integrator.DEFAULT_T_MAX
 def our_step(law: Callable, params: WalkerParams, pid: int, beta: float, s: np.ndarray):
     """What one iteration of :func:`biped_sim.hybrid.walk` does (less its bookkeeping)."""
     u = float(law(s, params))
-    status, tau, y = integrator.swing_to_strike(pid, s, u, beta)
+    status, tau, y = integrator.strike(pid, s, u, beta)
     p = laws.impulse(float(y[1]), params)
     return u, status, tau, y[:4], hybrid.impact(y[:4], p, params)
 
@@ -237,9 +237,9 @@ def main(argv=None) -> int:
         description=__doc__.split("\n\n")[0],
         epilog="example:\n  .venv/bin/python scripts/bench_core.py --repeats 3 --json /tmp/bench.json",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=15,
+    ap.add_argument("--repeats", type=int, default=10,
                     help="timed rounds per method and combination; the median round is reported "
-                         "(default: %(default)s; the default run takes about 40 s on 2 cores)")
+                         "(default: %(default)s; the default run takes about 45 s on 2 cores)")
     ap.add_argument("--min-time", type=float, default=0.1,
                     help="seconds a round of calls lasts at least (default: %(default)s)")
     ap.add_argument("--walk-steps", type=int, default=10_000,

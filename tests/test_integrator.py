@@ -29,12 +29,12 @@ def closed_form(s0, u, t):
 @pytest.mark.parametrize("x0,u", [(X01, 0.0120612), (-0.25, 0.05), (-0.3, -0.1)])
 def test_linear_plant_matches_closed_form_10(x0, u):
     s0 = initial_state(P, x0)
-    sw = swing(P, s0, u)
-    assert sw.ok
-    assert abs(sw.tau - step_time(x0, BETA)) < 1e-11, "strike time vs (11)"
-    err = np.max(np.abs(sw.strike - closed_form(s0, u, step_time(x0, BETA))))
+    status, tau, strike = integrator.swing_to_strike(0, s0, u, BETA)   # the DOP853 kernel
+    assert status == integrator.STRIKE
+    assert abs(tau - step_time(x0, BETA)) < 1e-11, "strike time vs (11)"
+    err = np.max(np.abs(strike - closed_form(s0, u, step_time(x0, BETA))))
     assert err < 1e-11, f"strike state vs (10): {err:.2e}"
-    ts = np.linspace(0, sw.tau, 7)
+    ts = np.linspace(0, tau, 7)
     traj = integrator.sample(0, s0, u, ts)
     ref = np.array([closed_form(s0, u, t) for t in ts])
     assert np.max(np.abs(traj - ref)) < 1e-11
@@ -95,3 +95,21 @@ def test_falls_are_reported_not_hidden():
     assert sw.status == integrator.NOT_FINITE
     sw = swing(P, initial_state(P, -0.2000001), 0.0, t_max=5.0)  # barely over: very long step
     assert sw.status == integrator.TIMEOUT
+
+
+def test_linear_closed_form_swing_equals_the_integrator():
+    """hybrid.swing uses the closed form (10)-(11) on the linear plant: same results as DOP853."""
+    rng = np.random.default_rng(7)
+    seen = set()
+    for _ in range(300):
+        s0 = np.array([rng.uniform(-0.3, 0.4), rng.uniform(-0.6, 0.2), rng.uniform(-0.4, 0.4),
+                       rng.uniform(-0.6, 0.6)])
+        u = rng.uniform(-0.2, 0.2)
+        a = integrator.strike(0, s0, u, BETA, t_max=40.0)
+        b = integrator.swing_to_strike(0, s0, u, BETA, t_max=40.0)
+        assert a[0] == b[0] or {a[0], b[0]} == {integrator.TIMEOUT, integrator.FELL_BACK}, (s0, a, b)
+        seen.add(a[0])
+        if a[0] == integrator.STRIKE and a[1] < 15:
+            assert abs(a[1] - b[1]) < 1e-10 * max(1.0, a[1])
+            assert np.max(np.abs(a[2] - b[2][:4])) < 1e-10 * max(1.0, np.max(np.abs(a[2]))), s0
+    assert {integrator.STRIKE, integrator.FELL_BACK, integrator.START_PAST_GUARD} <= seen
