@@ -42,3 +42,12 @@ def test_from_mapping_refuses_unknown_keys_and_coerces_strings():
     assert WalkerParams.from_mapping({"impulse_gain_a": "120"}).impulse_gain_a == 120.0
     with pytest.raises(ValueError, match="impulse_gain_a='abc'"):
         WalkerParams.from_mapping({"impulse_gain_a": "abc"})
+
+
+def test_params_files_are_valid_tables():
+    import pathlib
+
+    import yaml
+    for path in (pathlib.Path(__file__).resolve().parents[1] / "msg_configs").glob("*.yaml"):
+        doc = yaml.safe_load(path.read_text())
+        WalkerParams.from_mapping(doc["/**"]["ros__parameters"])
