@@ -25,17 +25,12 @@ from biped_sim import integrator
 from biped_sim.hybrid import StepInfeasible
 from biped_sim.params import TORQUE_LAWS, WalkerParams
 from biped_sim.plants import linear_strike_time, plant_id
+from biped_sim.theory import step_time
 
 
 def impulse(theta_dot_minus: float, params: WalkerParams) -> float:
     """Heel impulse (6): ``p = a (theta_dot^-)^2 + c``."""
     return params.impulse_gain_a * theta_dot_minus ** 2 + params.impulse_offset_c
-
-
-def paper_step_time(x: float, beta: float) -> float:
-    """(11): ``tau = ln((2 x - beta) / (2 x + beta))``; NaN where the ratio is not positive."""
-    ratio = (2.0 * x - beta) / (2.0 * x + beta) if 2.0 * x + beta != 0.0 else math.inf
-    return math.log(ratio) if 0.0 < ratio < math.inf else math.nan
 
 
 def _torque_for_time(tau: float, beta: float, theta0: float, theta_dot0: float,
@@ -60,7 +55,7 @@ def paper_torque(start: np.ndarray, params: WalkerParams) -> float:
     """
     beta = params.strike_angle
     x, y = float(start[1]), float(start[3])
-    tau = paper_step_time(x, beta)
+    tau = step_time(x, beta)                       # (11)
     if not math.isfinite(tau):
         raise StepInfeasible(f"(11) has no step time: (2 x_k - beta)/(2 x_k + beta) with "
                              f"x_k={x:.6g} is not > 0 (the linear stance leg never reaches "
