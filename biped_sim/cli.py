@@ -29,6 +29,10 @@ EXAMPLES = {
     "table": """examples:
   biped-walk table                       # plant x law: steps walked from x0 = -0.21, multipliers
   biped-walk table --markdown --steps 1000""",
+    "info": """examples:
+  biped-walk info bags/run.mcap          # duration, start/end, per-topic type, count and QoS
+  biped-walk info bags/run.mcap --json   # the same as JSON
+  biped-walk info killed.mcap            # a bag without summary: read up to its last chunk""",
 }
 
 
@@ -114,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("table", "every plant x torque law: steps walked, final x_k or the fall, multipliers")
     p.add_argument("--steps", type=_steps, default=1000, help="steps per walk (default 1000)")
     p.add_argument("--markdown", action="store_true", help="a Markdown table (for the README)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p = sub.add_parser("info", help="what is in a bag (like ros2 bag info)",
+                       description="what is in an MCAP bag: size, duration, start and end, "
+                                   "per-topic type, count and QoS, the run's parameters",
+                       epilog=EXAMPLES["info"], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="the .mcap file")
     p.add_argument("--json", action="store_true", help="print JSON")
     return parser
 
@@ -256,6 +266,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     setup_environment()
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "info":
+        from .bag_info import cmd_info
+        return cmd_info(args.bag, args.json)
     try:
         params = params_from_args(args)
     except ValueError as exc:
