@@ -365,6 +365,9 @@ class BagWriter:
         if topic is None:
             self._check_open()
             raise BagError(f"channel id {channel_id} is not registered in {self.path}")
+        if log_time_ns < 0 or publish_time_ns < 0:
+            raise BagError(f"{topic}: message times must be >= 0 ns (got log {log_time_ns}, "
+                           f"publish {publish_time_ns})")
         self._seq[channel_id] += 1
         self._writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=data,
                                  publish_time=publish_time_ns, sequence=self._seq[channel_id])
