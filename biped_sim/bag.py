@@ -23,7 +23,6 @@ Nothing here imports rclpy: schema text comes from the installed ``.msg`` files 
 """
 from __future__ import annotations
 
-import io
 import json
 import os
 import re
@@ -301,7 +300,8 @@ class BagWriter:
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                  "none": CompressionType.NONE}
         if compression not in kinds:
-            raise BagError(f"compression={compression!r} is not accepted; accepted: zstd, lz4, none")
+            raise BagError(f"compression={compression!r} is not accepted; "
+                           "accepted: zstd, lz4, none")
         if not isinstance(chunk_size, int) or chunk_size < 1:
             raise BagError(f"chunk_size={chunk_size!r} is not accepted; accepted: an int >= 1")
         if os.path.isdir(self.path):
@@ -418,7 +418,8 @@ class BagWriter:
             return
         self._closed = True
         try:
-            self._writer.add_metadata("rosbag2", {"serialized_metadata": self.serialized_metadata()})
+            self._writer.add_metadata("rosbag2",
+                                      {"serialized_metadata": self.serialized_metadata()})
             self._writer.finish()
         finally:
             os.close(self._fd)
