@@ -13,6 +13,7 @@ import sys
 from typing import Any, Optional, Sequence
 
 from . import params as P
+from .contract import setup_environment
 
 EXAMPLES = {
     "theory": """examples:
@@ -26,6 +27,11 @@ EXAMPLES = {
     "floquet": """examples:
   biped-walk floquet --plant linear --law paper     # the unstable direction (12) ignores
   biped-walk floquet --plant nonlinear --law exact --json""",
+    "run": """examples:
+  biped-walk run --steps 50 --bag bags/walk.mcap           # the paper's period-1 gait, recorded
+  biped-walk run --params-file msg_configs/paper_period1.yaml --bag bags/p1.mcap
+  biped-walk run --plant nonlinear --law exact --steps 200 --processes --bag /tmp/nl.mcap
+  biped-walk run --a 120 --law exact --steps 300 --real-time 1   # watch it at wall-clock speed""",
     "table": """examples:
   biped-walk table                       # plant x law: steps walked from x0 = -0.21, multipliers
   biped-walk table --markdown --steps 1000""",
@@ -33,6 +39,10 @@ EXAMPLES = {
   biped-walk info bags/run.mcap          # duration, start/end, per-topic type, count and QoS
   biped-walk info bags/run.mcap --json   # the same as JSON
   biped-walk info killed.mcap            # a bag without summary: read up to its last chunk""",
+    "bifurcation": """examples:
+  biped-walk bifurcation --param a --min 0.5 --max 300 --n 600 --out fig8.png   # the paper's Fig 8
+  biped-walk bifurcation --param a --min 110 --max 200 --n 400 --plant nonlinear --law exact --json
+  biped-walk bifurcation --param c --min -12 --max -1 --n 300 --a 117 --no-hybrid""",
 }
 
 
@@ -44,16 +54,13 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def setup_environment() -> None:
-    """Defaults the stack relies on: DDS on loopback, the wheels' share/ on the ament index."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 
-def add_param_flags(parser: argparse.ArgumentParser) -> None:
-    """One flag per field of :class:`~biped_sim.params.WalkerParams`, with unit and range."""
-    g = parser.add_argument_group("walker parameters (defaults: the paper's section 4)")
-    for s in P.specs():
+def add_param_flags(parser: argparse.ArgumentParser, table: type = P.WalkerParams,
+                    title: str = "walker parameters (defaults: the paper's section 4)") -> None:
+    """One flag per field of a parameter table (default WalkerParams), with unit and range."""
+    g = parser.add_argument_group(title)
+    for s in P.specs(table):
         names = ["--" + s["name"].replace("_", "-")]
         if s["flag"]:
             names.insert(0, "--" + s["flag"])
@@ -63,14 +70,18 @@ def add_param_flags(parser: argparse.ArgumentParser) -> None:
         if s["choices"]:
             kw["choices"] = s["choices"]
         else:
-            kw["metavar"] = s["name"].upper() if not s["flag"] else s["flag"].upper()
+            kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
         g.add_argument(*names, **kw)
 
 
+def table_args(args: argparse.Namespace, table: type = P.WalkerParams) -> dict[str, Any]:
+    """The flags of ``table`` the user gave (unset ones are left out)."""
+    return {s["name"]: getattr(args, s["name"]) for s in P.specs(table)
+            if getattr(args, s["name"], None) is not None}
+
+
 def params_from_args(args: argparse.Namespace) -> P.WalkerParams:
-    values = {s["name"]: getattr(args, s["name"]) for s in P.specs()
-              if getattr(args, s["name"], None) is not None}
-    return P.WalkerParams.from_mapping(values)
+    return P.WalkerParams.from_mapping(table_args(args))
 
 
 def _steps(text: str) -> int:
@@ -91,6 +102,16 @@ def _step_size(text: str) -> float:
     if not (math.isfinite(h) and 0.0 < h <= 0.5):
         raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 0.5]")
     return h
+
+
+def _domain_id(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (0 to 232)") from None
+    if not 0 <= n <= 232:
+        raise argparse.ArgumentTypeError(f"{n} is outside 0 to 232 (valid ROS 2 domain ids)")
+    return n
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,6 +136,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p = add("floquet", "fixed point and Floquet multipliers of the simulated return map")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p = add("run", "walk through the ROS 2 nodes (simulator, controller, recorder) over pub/sub")
+    add_param_flags(p, P.RunSettings, "run settings (the simulator node's parameters)")
+    p.add_argument("--params-file", metavar="YAML", help="a ros__parameters file (msg_configs/); "
+                   "flags given on the command line override it")
+    p.add_argument("--bag", metavar="PATH.mcap", help="record every topic to this MCAP file")
+    p.add_argument("--processes", action="store_true",
+                   help="simulator and controller as separate OS processes over DDS")
+    p.add_argument("--domain-id", type=_domain_id, default=None,
+                   help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID or 0)")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd, as rosbag2)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p = add("table", "every plant x torque law: steps walked, final x_k or the fall, multipliers")
     p.add_argument("--steps", type=_steps, default=1000, help="steps per walk (default 1000)")
     p.add_argument("--markdown", action="store_true", help="a Markdown table (for the README)")
@@ -125,6 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=EXAMPLES["info"], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="the .mcap file")
     p.add_argument("--json", action="store_true", help="print JSON")
+    _add_bifurcation_parser(add)
     return parser
 
 
@@ -262,10 +298,121 @@ def cmd_table(params: P.WalkerParams, steps: int, markdown: bool, as_json: bool)
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import RunError, format_report, read_params_file, run, split_values
+    try:
+        values = read_params_file(args.params_file) if args.params_file else {}
+        values.update(table_args(args))
+        values.update(table_args(args, P.RunSettings))
+        params, settings = split_values(values)
+        domain = args.domain_id
+        if domain is None:
+            env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+            if not env.isdigit() or int(env) > 232:
+                raise RunError(f"ROS_DOMAIN_ID={env!r} is not accepted: a whole number 0 to 232")
+            domain = int(env)
+        report = run(params, settings, bag=args.bag, processes=args.processes, domain_id=domain,
+                     progress=args.progress, compression=args.compression)
+    except (RunError, ValueError) as exc:
+        sys.stderr.write(f"biped-walk run: error: {exc}\n")
+        return 2
+    if args.json:
+        print(json.dumps(report.to_json(), indent=2))
+    else:
+        print(format_report(report))
+    return report.exit_code
+
+
+def _add_bifurcation_parser(add) -> None:
+    p = add("bifurcation", "bifurcation diagram of x_k over a or c (the paper's Fig 8): stride "
+            "map (13) and simulated walker, period-doubling points, Feigenbaum delta, Lyapunov")
+    p.add_argument("--param", choices=("a", "c"), default="a",
+                   help="swept parameter of the impulse law (6): gain a or offset c (default a)")
+    p.add_argument("--min", type=float, default=None, dest="sweep_min",
+                   help="sweep start (default 0.5 for a, -13 for c)")
+    p.add_argument("--max", type=float, default=None, dest="sweep_max",
+                   help="sweep end (default 300 for a, -0.05 for c)")
+    p.add_argument("--n", type=int, default=600, dest="sweep_n",
+                   help="number of swept values, 2 to 100000 (default 600)")
+    p.add_argument("--transient", type=_steps, default=1000,
+                   help="map iterates discarded (default 1000)")
+    p.add_argument("--keep", type=_steps, default=64, help="map iterates kept (default 64)")
+    p.add_argument("--hybrid-transient", type=_steps, default=200,
+                   help="simulated steps discarded (default 200)")
+    p.add_argument("--hybrid-keep", type=_steps, default=32,
+                   help="simulated steps kept (default 32)")
+    p.add_argument("--no-hybrid", action="store_true", help="the stride map only, no walks "
+                   "(the walks use --plant and --law; here --law defaults to exact)")
+    p.add_argument("--tol", type=float, default=1e-6, help="period detection tolerance "
+                   "(relative to max(1, max|x|), default 1e-6)")
+    p.add_argument("--out", default=None, help="write the figure to this PNG")
+    p.add_argument("--progress", action="store_true", help="progress bar on stderr even if "
+                   "it is not a terminal")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def cmd_bifurcation(params: P.WalkerParams, args: argparse.Namespace) -> int:
+    from . import bifurcation as B
+    name = B.PARAMS[args.param]
+    lo = args.sweep_min if args.sweep_min is not None else (0.5 if args.param == "a" else -13.0)
+    hi = args.sweep_max if args.sweep_max is not None else (300.0 if args.param == "a" else -0.05)
+    try:
+        for flag, v in (("--min", lo), ("--max", hi)):
+            try:
+                P.check_value(name, v)
+            except ValueError as exc:
+                raise ValueError(f"{flag} {v!r}: {exc}") from None
+        if not lo < hi:
+            raise ValueError(f"--min {lo!r} must be below --max {hi!r}")
+        if not 2 <= args.sweep_n <= 100_000:
+            raise ValueError(f"--n {args.sweep_n} is not accepted: 2 to 100000 values")
+        if args.keep < 2 or args.hybrid_keep < 2:
+            raise ValueError("--keep and --hybrid-keep need at least 2 kept steps")
+        if not (math.isfinite(args.tol) and args.tol > 0.0):
+            raise ValueError(f"--tol {args.tol!r} is not accepted: a number > 0")
+    except ValueError as exc:
+        sys.stderr.write(f"biped-walk: error: {exc}\n")
+        return 2
+    import numpy as np
+    if args.torque_law is None:              # the law that keeps the walker on the map (13)
+        params = params.replace(torque_law="exact")
+    laws: dict[str, Any] = {}
+    if not args.no_hybrid:
+        from biped_controller.laws import impulse, torque_law
+        laws = dict(torque_law=torque_law(params.torque_law), impulse_law=impulse)
+    show = args.progress or sys.stderr.isatty()
+
+    def progress(i: int, n: int) -> None:
+        if i != n and 100 * i // n == 100 * (i - 1) // n:
+            return
+        sys.stderr.write(f"\rbifurcation: walks {i}/{n} [{'#' * (30 * i // n):<30}]")
+        if i == n:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    res = B.sweep(params, args.param, np.linspace(lo, hi, args.sweep_n),
+                  transient=args.transient, keep=args.keep, tol=args.tol,
+                  hybrid_transient=args.hybrid_transient, hybrid_keep=args.hybrid_keep,
+                  progress=progress if show else None, **laws)
+    if args.out:
+        import matplotlib
+        matplotlib.use("Agg")
+        B.plot(res, args.out)
+    if args.json:
+        print(json.dumps(res.to_json()))
+    else:
+        print("\n".join(B.summary_lines(res)))
+        if args.out:
+            print(f"figure: {args.out}")
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     setup_environment()
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "run":
+        return cmd_run(args)
     if args.command == "info":
         from .bag_info import cmd_info
         return cmd_info(args.bag, args.json)
@@ -282,6 +429,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return cmd_floquet(params, args.json)
     if args.command == "table":
         return cmd_table(params, args.steps, args.markdown, args.json)
+    if args.command == "bifurcation":
+        return cmd_bifurcation(params, args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2
 

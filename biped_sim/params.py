@@ -29,15 +29,41 @@ TORQUE_LAWS = ("paper", "measured", "exact")
 
 def _param(default: Any, description: str, unit: str, low: float | None = None,
            high: float | None = None, *, low_open: bool = False, high_open: bool = False,
-           choices: tuple[str, ...] | None = None, flag: str | None = None) -> Any:
+           choices: tuple[str, ...] | None = None, flag: str | None = None,
+           integer: bool = False) -> Any:
     """A dataclass field carrying the table's metadata (Drake's named_vector style)."""
     return field(default=default, metadata=dict(
         description=description, unit=unit, low=low, high=high, low_open=low_open,
-        high_open=high_open, choices=choices, flag=flag))
+        high_open=high_open, choices=choices, flag=flag, integer=integer))
+
+
+class _Table:
+    """What both parameter tables share: validation from the field metadata, copies, mappings."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            check_value(f.name, getattr(self, f.name))
+
+    def replace(self, **changes: Any):
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]):
+        """Build from a mapping, refusing unknown keys with a clear message."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {', '.join(unknown)}; accepted: "
+                             f"{', '.join(sorted(known))}")
+        return cls(**{k: coerce(k, v) for k, v in values.items()})
 
 
 @dataclass(frozen=True)
-class WalkerParams:
+class WalkerParams(_Table):
     """Parameters of the semi-passive walker, validated at construction.
 
     Raises
@@ -48,8 +74,9 @@ class WalkerParams:
     """
 
     hip_mass: float = _param(10.0, "hip point mass m_H", "kg", 0.0, 1.0e4, low_open=True)
-    foot_mass: float = _param(1.0, "foot mass m (drops out: the model takes m/m_H -> 0)", "kg",
-                              0.0, 1.0e4)
+    foot_mass: float = _param(1.0, "foot mass m (drops out of the motion: the model takes m/m_H -> 0; "
+                              "it scales the hip torque at the ROS boundary, N m = u m g l)", "kg",
+                              0.0, 1.0e4, low_open=True)
     leg_length: float = _param(1.0, "leg length l", "m", 0.0, 100.0, low_open=True)
     gravity: float = _param(9.8, "gravitational acceleration g (sets the time scale sqrt(l/g))",
                             "m/s^2", 0.0, 100.0, low_open=True)
@@ -69,19 +96,10 @@ class WalkerParams:
                        "(start state (beta/2, x0, -beta/2, cos(beta) x0))", "rad/t_n", -5.0, 5.0)
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            check_value(f.name, getattr(self, f.name))
+        super().__post_init__()
         if self.foot_mass >= self.hip_mass:
             raise ValueError(f"foot_mass={self.foot_mass!r} is not accepted: the model needs "
                              f"foot_mass < hip_mass={self.hip_mass!r} (m/m_H << 1)")
-
-    # -- convenience --------------------------------------------------------------
-    def replace(self, **changes: Any) -> "WalkerParams":
-        """A copy with ``changes`` applied (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-    def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
 
     @property
     def impulse_scale(self) -> float:
@@ -93,29 +111,46 @@ class WalkerParams:
         """``sqrt(l/g)`` in seconds: one unit of the paper's normalised time."""
         return math.sqrt(self.leg_length / self.gravity)
 
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "WalkerParams":
-        """Build from a mapping, refusing unknown keys with a clear message."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {', '.join(unknown)}; accepted: "
-                             f"{', '.join(sorted(known))}")
-        coerced = {k: coerce(k, v) for k, v in values.items()}
-        return cls(**coerced)
+
+@dataclass(frozen=True)
+class RunSettings(_Table):
+    """How a ROS run is carried out (the simulator node's own parameters; not the physics).
+
+    Same table machinery as :class:`WalkerParams`: every field has a description, unit,
+    default and range, feeding the ``biped-walk run`` flags, the simulator node's parameter
+    descriptors and the params files.
+    """
+
+    steps: int = _param(100, "steps to walk before the run ends", "steps", 0, 10_000_000,
+                        integer=True)
+    publish_rate: float = _param(50.0, "joint_states (and /clock) sample rate on the global "
+                                 "sim-time grid t = j / rate", "Hz", 0.0, 10_000.0, low_open=True)
+    marker_rate: float = _param(10.0, "walker_markers rate in sim time (0: step starts only)",
+                                "Hz", 0.0, 1000.0)
+    command_timeout: float = _param(10.0, "wall-clock wait for a controller command before the "
+                                    "simulator gives up", "s", 0.0, 3600.0, low_open=True)
+    startup_timeout: float = _param(30.0, "wall-clock wait for the controller (and the recorder) "
+                                    "to be discovered", "s", 0.0, 3600.0, low_open=True)
+    real_time_factor: float = _param(0.0, "sim seconds per wall second for publishing the "
+                                     "samples (0: as fast as possible, lockstep only)", "",
+                                     0.0, 1.0e6, flag="real-time")
+    integrator_step: float = _param(0.05, "DOP853 fixed step of the cubic/nonlinear plants "
+                                    "(the strike is located exactly regardless)", "t_n",
+                                    0.0, 0.5, low_open=True)
 
 
 def spec(name: str) -> dict[str, Any]:
-    """The metadata (description, unit, default, range, choices) of one field."""
-    for f in dataclasses.fields(WalkerParams):
-        if f.name == name:
-            return dict(f.metadata, name=name, default=f.default)
+    """The metadata (description, unit, default, range, choices) of one field of either table."""
+    for table in (WalkerParams, RunSettings):
+        for f in dataclasses.fields(table):
+            if f.name == name:
+                return dict(f.metadata, name=name, default=f.default)
     raise KeyError(name)
 
 
-def specs() -> Iterator[dict[str, Any]]:
-    """The metadata of every field, in table order."""
-    for f in dataclasses.fields(WalkerParams):
+def specs(table: type = None) -> Iterator[dict[str, Any]]:
+    """The metadata of every field of ``table`` (default :class:`WalkerParams`), in order."""
+    for f in dataclasses.fields(table or WalkerParams):
         yield spec(f.name)
 
 
@@ -136,6 +171,15 @@ def coerce(name: str, value: Any) -> Any:
         return str(value)
     if isinstance(value, bool):
         raise ValueError(f"{name}={value!r} is not accepted: a number in {range_text(name)} is needed")
+    if s["integer"]:
+        try:
+            f = float(value)
+            if f == int(f):
+                return int(f)
+        except (TypeError, ValueError, OverflowError):
+            pass
+        raise ValueError(f"{name}={value!r} is not accepted: a whole number in {range_text(name)} "
+                         "is needed")
     try:
         return float(value)
     except (TypeError, ValueError):
@@ -152,6 +196,9 @@ def check_value(name: str, value: Any) -> None:
         return
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{name}={value!r} is not accepted: a number in {range_text(name)} is needed")
+    if s["integer"] and not (isinstance(value, int) or float(value).is_integer()):
+        raise ValueError(f"{name}={value!r} is not accepted: a whole number in {range_text(name)} "
+                         "is needed")
     v = float(value)
     lo, hi = s["low"], s["high"]
     ok = math.isfinite(v)

@@ -48,6 +48,12 @@ def test_params_files_are_valid_tables():
     import pathlib
 
     import yaml
-    for path in (pathlib.Path(__file__).resolve().parents[1] / "msg_configs").glob("*.yaml"):
+    from biped_sim.run import read_params_file, split_values
+    files = [p for p in (pathlib.Path(__file__).resolve().parents[1] / "msg_configs").glob("*.yaml")
+             if p.name != "topics.yaml"]
+    assert len(files) >= 4, f"scenario params files missing: {files}"
+    for path in files:
         doc = yaml.safe_load(path.read_text())
-        WalkerParams.from_mapping(doc["/**"]["ros__parameters"])
+        assert "ros__parameters" in doc["/**"], f"{path.name}: not a ROS 2 params file"
+        params, settings = split_values(read_params_file(str(path)))
+        assert params.strike_angle == 0.4, f"{path.name}: the paper's beta"

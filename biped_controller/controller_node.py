@@ -1,0 +1,156 @@
+"""The controller node: a thin ROS 2 adapter around :mod:`biped_controller.laws`.
+
+It sees what a real controller would see: ``joint_states`` and ``heel_strike`` events.
+The measured start state of a step is the ``joint_states`` message stamped with the last
+heel strike's stamp (the post-impact state; for step 0, the first message received): a
+swing sample still queued from before the strike is older and is not taken for it. It answers
+
+- a step start with ``hip_torque_cmd``: the constant hip torque ``u`` of the selected law
+  (``paper`` = (11)-(12) as printed, ``measured``, or ``exact``, which holds its own copy of
+  the plant model: the ``plant`` and ``integrator_step`` parameters),
+- a heel strike with ``heel_impulse_cmd``: ``p = a (theta_dot^-)^2 + c`` (6),
+
+each stamped with the stamp of the message it answers. A law that cannot give a torque
+(:class:`~biped_sim.hybrid.StepInfeasible`) is reported on ``diagnostics`` with the reason
+and answered with a NaN torque, which the simulator reports as the fall.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from biped_sim import contract as C
+from biped_sim import params as P
+from biped_sim import ros_common as R
+from biped_sim.hybrid import StepInfeasible
+from biped_sim.units import Units
+
+from rclpy.node import Node  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import Vector3Stamped  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from . import laws  # noqa: E402
+
+#: Table fields the controller owns: the laws' gains and the model it holds for them.
+FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
+          "hip_mass", "foot_mass", "leg_length", "gravity", "integrator_step")
+WALKER_FIELDS = tuple(f for f in FIELDS if f != "integrator_step")
+_FINAL = ("done", "fell", "timeout", "stopped")
+
+
+class ControllerNode(Node):
+    """Hip torque (12) per step and heel impulse (6) per strike, from measured states."""
+
+    def __init__(self, *, context=None, parameter_overrides=None, name: str = C.CONTROLLER_NODE):
+        super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
+        values = R.declare_table(self, FIELDS)
+        self._configure(values)
+        R.live_update_validator(self, FIELDS, self._configure)
+        self.torque_pub = self.create_publisher(JointState, C.HIP_TORQUE_CMD, R.qos(C.HIP_TORQUE_CMD))
+        self.impulse_pub = self.create_publisher(Vector3Stamped, C.HEEL_IMPULSE_CMD,
+                                                 R.qos(C.HEEL_IMPULSE_CMD))
+        self.diag_pub = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, R.qos(C.DIAGNOSTICS))
+        self.joint_sub = self.create_subscription(JointState, C.JOINT_STATES,
+                                                  self.joint_states_callback, R.qos(C.JOINT_STATES))
+        self.strike_sub = self.create_subscription(JointState, C.HEEL_STRIKE,
+                                                   self.heel_strike_callback, R.qos(C.HEEL_STRIKE))
+        self.diag_sub = self.create_subscription(DiagnosticArray, C.DIAGNOSTICS,
+                                                 self.diagnostics_callback, R.qos(C.DIAGNOSTICS))
+        self.torque_cmd = JointState(name=["hip"])
+        self.impulse_cmd = Vector3Stamped()
+        self.impulse_cmd.header.frame_id = "trailing_leg"
+        self.expect_step_start = True
+        self.steps_commanded = 0
+        self.impulses_commanded = 0
+        self.strike_ns = None
+        self.finished = False
+        self.succeeded = True
+        self._saw_simulator = False
+        self.get_logger().info(f"torque law {self.params.torque_law} on the "
+                               f"{self.params.plant} model, a = {self.params.impulse_gain_a:g}, "
+                               f"c = {self.params.impulse_offset_c:g}")
+
+    def _configure(self, values: dict[str, Any]) -> None:
+        self.params = R.table_values({k: values[k] for k in WALKER_FIELDS})
+        self.step = float(values["integrator_step"])
+        self.units = Units.of(self.params)
+        law = laws.torque_law(self.params.torque_law)
+        if self.params.torque_law == "exact":
+            self.law = lambda s, prm: laws.exact_torque(s, prm, step=self.step)
+        else:
+            self.law = law
+
+    # -- callbacks ---------------------------------------------------------------------
+    def joint_states_callback(self, msg: JointState) -> None:
+        if not self.expect_step_start:
+            return
+        ns = R.stamp_ns(msg.header.stamp)
+        if self.strike_ns is not None and ns != self.strike_ns:
+            return
+        self.expect_step_start = False
+        self._saw_simulator = True
+        state = self.units.state_model(msg.position, msg.velocity)
+        try:
+            u = float(self.law(state, self.params))
+            if not math.isfinite(u):
+                raise StepInfeasible(f"gave a non-finite torque u={u!r}")
+        except StepInfeasible as exc:
+            reason = f"torque law {self.params.torque_law}: {exc}"
+            self.get_logger().error(reason)
+            self._report(reason, ns)
+            u = math.nan
+        self.torque_cmd.header.stamp = msg.header.stamp
+        self.torque_cmd.effort = [u * self.units.torque]
+        self.torque_pub.publish(self.torque_cmd)
+        self.steps_commanded += 1
+
+    def heel_strike_callback(self, msg: JointState) -> None:
+        theta_dot_minus = float(msg.velocity[0]) * self.units.time
+        p = laws.impulse(theta_dot_minus, self.params)                  # (6)
+        self.impulse_cmd.header.stamp = msg.header.stamp
+        self.impulse_cmd.vector.x = p * self.units.impulse
+        self.impulse_pub.publish(self.impulse_cmd)
+        self.impulses_commanded += 1
+        self.strike_ns = R.stamp_ns(msg.header.stamp)
+        self.expect_step_start = True
+
+    def diagnostics_callback(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name == C.SIMULATOR_NODE and any(kv.key == "state" and kv.value in _FINAL
+                                                   for kv in st.values):
+                self.finished = True
+
+    def _report(self, reason: str, ns: int) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        arr.status = [DiagnosticStatus(level=DiagnosticStatus.ERROR, name=self.get_name(),
+                                       message=reason, hardware_id="biped_walker",
+                                       values=[KeyValue(key="stamp_ns", value=str(ns))])]
+        self.diag_pub.publish(arr)
+
+    # -- ending ------------------------------------------------------------------------
+    def stop(self, why: str) -> None:
+        self.finished = True
+
+    def flush(self, timeout: float = 2.0) -> bool:
+        from rclpy.duration import Duration
+        return all(bool(p.wait_for_all_acked(Duration(seconds=timeout)))
+                   for p in (self.torque_pub, self.impulse_pub, self.diag_pub))
+
+    def peer_gone(self) -> bool:
+        """The simulator was seen and no longer publishes (it died): time to end."""
+        return self._saw_simulator and self.joint_sub.get_publisher_count() == 0
+
+
+def main(args=None) -> int:
+    """Console script ``biped-controller`` (``ros2 run``-style, accepts ``--ros-args``)."""
+    return R.run_node(lambda ctx: ControllerNode(context=ctx), args, "biped-controller")
+
+
+def entry() -> None:
+    raise SystemExit(main())
+
+
+if __name__ == "__main__":
+    entry()

@@ -1,0 +1,91 @@
+"""The topic contract (``msg_configs/topics.yaml``) as data. No ROS import here.
+
+The contract names every topic of the stack with its type, QoS, units, publisher and
+subscribers; the nodes take their QoS from it and the recorder records exactly its topics.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import yaml
+
+PACKAGE = "biped_walker"
+
+
+def setup_environment() -> None:
+    """Defaults the stack relies on: DDS on loopback, the wheels' share/ on the ament index.
+
+    A user may still choose ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` explicitly.
+    """
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+
+def config_dir() -> Path:
+    """``msg_configs/``: beside the package in a source tree, else ``share/biped_walker``."""
+    here = Path(__file__).resolve().parent.parent / "msg_configs"
+    if (here / "topics.yaml").is_file():
+        return here
+    prefixes = os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) + [sys.prefix]
+    for prefix in prefixes:
+        cand = Path(prefix) / "share" / PACKAGE / "msg_configs"
+        if (cand / "topics.yaml").is_file():
+            return cand
+    raise FileNotFoundError("msg_configs/topics.yaml not found beside the package nor under "
+                            "share/biped_walker of AMENT_PREFIX_PATH")
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str
+    reliability: str
+    durability: str
+    history: str
+    depth: int
+    units: str
+    publisher: str
+    description: str
+
+
+@lru_cache(maxsize=1)
+def topics() -> tuple[Topic, ...]:
+    """Every topic of the contract, in file order."""
+    with open(config_dir() / "topics.yaml", encoding="utf-8") as f:
+        doc = yaml.safe_load(f)
+    out = []
+    for t in doc["topics"]:
+        q = t["qos"]
+        out.append(Topic(name=t["topic"], type=t["type"], reliability=q["reliability"],
+                         durability=q["durability"], history=q["history"], depth=int(q["depth"]),
+                         units=t.get("units", ""), publisher=t["publisher"],
+                         description=" ".join(str(t.get("description", "")).split())))
+    return tuple(out)
+
+
+def topic(name: str) -> Topic:
+    for t in topics():
+        if t.name == name:
+            return t
+    raise KeyError(f"topic {name!r} is not in msg_configs/topics.yaml")
+
+
+# The names the code uses (one place): contract keys.
+JOINT_STATES = "joint_states"
+CLOCK = "/clock"
+HEEL_STRIKE = "heel_strike"
+HIP_TORQUE_CMD = "hip_torque_cmd"
+HEEL_IMPULSE_CMD = "heel_impulse_cmd"
+STEP_SUMMARY = "step_summary"
+MARKERS = "walker_markers"
+DIAGNOSTICS = "diagnostics"
+
+JOINT_NAMES = ("stance_leg", "swing_leg")
+SUMMARY_FIELDS = ("k", "t_start", "x", "y", "tau", "u", "P", "theta0", "gamma0")
+SIMULATOR_NODE = "biped_simulator"
+CONTROLLER_NODE = "biped_controller"
+RECORDER_NODE = "biped_recorder"

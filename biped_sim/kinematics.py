@@ -1,0 +1,27 @@
+"""Where the walker is in the world frame (x forward along the walk, z up). Pure, no ROS.
+
+Both angles are measured from the ground normal, positive when the foot is ahead of the
+hip: a foot sits at ``hip + l (sin phi, -cos phi)``. The stance foot is fixed at
+``(x_f, 0)``; at heel strike (``theta = -beta/2``, ``gamma = +beta/2``) the swing foot lands
+``2 l sin(beta/2)`` ahead and becomes the next stance foot (impact map (2)).
+"""
+from __future__ import annotations
+
+import math
+
+
+def hip(theta: float, foot_x: float, leg_length: float) -> tuple[float, float]:
+    """Hip position ``(x, z)`` over the stance foot at ``(foot_x, 0)``."""
+    return foot_x - leg_length * math.sin(theta), leg_length * math.cos(theta)
+
+
+def swing_foot(theta: float, gamma: float, foot_x: float, leg_length: float) -> tuple[float, float]:
+    """Swing-foot position ``(x, z)`` (z may dip below 0: the model ignores scuffing)."""
+    hx, hz = hip(theta, foot_x, leg_length)
+    return hx + leg_length * math.sin(gamma), hz - leg_length * math.cos(gamma)
+
+
+def next_stance_foot(theta_minus: float, gamma_minus: float, foot_x: float,
+                     leg_length: float) -> float:
+    """x of the new stance foot after heel strike: where the swing foot touched down."""
+    return swing_foot(theta_minus, gamma_minus, foot_x, leg_length)[0]

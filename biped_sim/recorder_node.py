@@ -1,0 +1,183 @@
+"""The recorder node: every topic of the contract into one MCAP file, the way rosbag2 does.
+
+The recorder is not spun by an executor: :meth:`drain` takes every waiting message
+(serialized CDR, with its ``MessageInfo``) from each subscription directly, sorts the batch
+by receive time and writes it; the entrypoint calls it between spins, a standalone recorder
+in its own loop. (rclpy's EventsExecutor cannot deliver ``MessageInfo`` to a callback; this
+way receive and source times are exact, and the subscriptions' deep history holds a burst.)
+
+Serialized CDR bytes go to :class:`biped_sim.bag.BagWriter` with
+``log_time`` = receive time and ``publish_time`` = the publisher's source time; each channel
+carries the publisher's offered QoS and ``topic_type_hash`` (from the graph, at the first
+message). The run's parameters are a metadata record ``biped_walker/parameters``; how the
+run ended (and the counts the simulator published against the counts recorded) is the
+record ``biped_walker/run``.
+
+The bag is finalized on every exit path: the simulator's final status (after the recorded
+counts caught up with the published ones, or a drain timeout), a simulator that disappears,
+SIGINT/SIGTERM (through :meth:`close`), an exception (the entrypoint's ``finally``).
+"""
+from __future__ import annotations
+
+import json
+import time
+from typing import Any, Optional
+
+from . import contract as C
+from . import ros_common as R
+from .bag import BagWriter, qos_profiles_yaml
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+RECORD_DEPTH = 100_000      # history of the recorder's subscriptions: no loss in a burst
+_FINAL = ("done", "fell", "timeout", "stopped")
+
+
+def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by drain()
+    raise AssertionError("the recorder is not spun by an executor")
+
+
+class RecorderNode(Node):
+    """Records the contract's topics to ``path``; ``parameters`` go into the bag's metadata."""
+
+    def __init__(self, path: str, *, context=None, parameters: Optional[dict[str, Any]] = None,
+                 compression: str = "zstd", drain_timeout: float = 5.0,
+                 name: str = C.RECORDER_NODE, parameter_overrides=None):
+        super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
+        self.writer = BagWriter(path, compression=compression,
+                                custom_data={"recorded_by": "biped_walker recorder_node"})
+        self.path = path
+        if parameters:
+            self.writer.add_metadata("biped_walker/parameters",
+                                     {k: json.dumps(v) if not isinstance(v, str) else v
+                                      for k, v in parameters.items()})
+        self.channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {t.name: 0 for t in C.topics()}
+        self.subs = []
+        for t in C.topics():
+            self.subs.append((t.name, self.create_subscription(
+                R.msg_class(t.type), t.name, _never_called, R.qos(t.name, depth=RECORD_DEPTH),
+                raw=True)))
+        self._last_drain = 0.0
+        self.final: Optional[dict[str, str]] = None
+        self.final_at: Optional[float] = None
+        self.drain_timeout = drain_timeout
+        self.saw_simulator = False
+        self.end_note: Optional[str] = None
+        self.closed = False
+        self.finished = False
+        self.succeeded = True
+        self.steps_recorded = 0
+        self.sim_s = 0.0
+
+    def drain(self, min_interval: float = 0.0) -> int:
+        """Take and record every waiting message; returns how many (0 if called too soon)."""
+        now = time.monotonic()
+        if self.closed or now - self._last_drain < min_interval:
+            return 0
+        self._last_drain = now
+        batch = []
+        for topic, sub in self.subs:
+            with sub.handle:
+                take = sub.handle.take_message
+                while True:
+                    r = take(sub.msg_type, True)
+                    if r is None:
+                        break
+                    data, info = r
+                    batch.append((info["received_timestamp"], info["source_timestamp"], topic, data))
+        batch.sort(key=lambda b: b[0])
+        for recv, src, topic, data in batch:
+            self._record(topic, data, recv, src)
+        return len(batch)
+
+    def _channel(self, topic: str) -> int:
+        ch = self.channels.get(topic)
+        if ch is None:
+            t = C.topic(topic)
+            infos = [i for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))]
+            profiles = [R.qos_dict(i.qos_profile) for i in infos] or [R.qos_dict(R.qos(topic))]
+            type_hash = str(infos[0].topic_type_hash) if infos else ""
+            ch = self.writer.add_topic(self.resolve_topic_name(topic), t.type,
+                                       offered_qos_profiles=qos_profiles_yaml(profiles),
+                                       type_hash=type_hash)
+            self.channels[topic] = ch
+        return ch
+
+    def _record(self, topic: str, data: bytes, recv: int, src: int) -> None:
+        recv = int(recv) if recv else time.time_ns()
+        src = int(src) if src else recv
+        self.writer.write(self._channel(topic), bytes(data), recv, src)
+        self.counts[topic] += 1
+        self.saw_simulator = True
+        if topic == C.STEP_SUMMARY:
+            self.steps_recorded += 1
+            d = deserialize_message(data, Float64MultiArray).data
+            self.sim_s = float(d[1] + d[4])          # t_start + tau of the step, s
+        elif topic == C.DIAGNOSTICS:
+            msg = deserialize_message(data, DiagnosticArray)
+            for st in msg.status:
+                vals = {kv.key: kv.value for kv in st.values}
+                if st.name == C.SIMULATOR_NODE and vals.get("state") in _FINAL:
+                    self.final = dict(vals, message=st.message)
+                    self.final_at = time.monotonic()
+
+    # -- ending ------------------------------------------------------------------------
+    def published_counts(self) -> dict[str, int]:
+        if not self.final:
+            return {}
+        pre = "published "
+        return {k[len(pre):]: int(v) for k, v in self.final.items() if k.startswith(pre)}
+
+    def caught_up(self) -> bool:
+        pub = self.published_counts()
+        return bool(pub) and all(self.counts.get(t, 0) >= n for t, n in pub.items())
+
+    def simulator_gone(self) -> bool:
+        return self.saw_simulator and self.count_publishers(C.JOINT_STATES) == 0
+
+    def poll(self) -> bool:
+        """True when the recording is complete (and then it is closed): call between spins."""
+        if self.closed:
+            return True
+        self.drain(0.01)
+        if self.final is not None:
+            if self.caught_up():
+                self.close()
+            elif time.monotonic() - self.final_at > self.drain_timeout:
+                self.close(f"drain timeout: recorded {self.counts} of {self.published_counts()}")
+        elif self.simulator_gone():
+            self.close("the simulator disappeared before its final status")
+        return self.closed
+
+    def peer_gone(self) -> bool:
+        """For the node main loop: the recording is complete (see :meth:`poll`)."""
+        return self.poll()
+
+    def stop(self, why: str) -> None:
+        self.close(why)
+
+    def flush(self) -> None:
+        self.close()
+
+    def close(self, note: Optional[str] = None) -> None:
+        """Finalize the bag (idempotent): the run record, the rosbag2 metadata, the summary."""
+        if self.closed:
+            return
+        try:
+            self.drain()
+        except Exception:                  # the context may be shut down already
+            pass
+        self.closed = True
+        self.finished = True
+        self.end_note = note
+        run = {"recorded " + t: str(n) for t, n in self.counts.items()}
+        if self.final:
+            run.update({k: v for k, v in self.final.items()})
+        if note:
+            run["recorder_note"] = note
+        self.writer.add_metadata("biped_walker/run", run)
+        self.writer.close()

@@ -1,0 +1,260 @@
+"""What the nodes share: QoS from the contract, parameters from the table, the node main loop.
+
+This is the only ROS-facing helper module; the maths modules never import it (nor rclpy).
+"""
+from __future__ import annotations
+
+import importlib
+import math
+import os
+import signal
+import sys
+from typing import Any, Callable, Iterable, Optional, Sequence
+
+from . import contract as C
+from . import params as P
+
+contract_env = C.setup_environment
+contract_env()
+
+import rclpy  # noqa: E402
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,  # noqa: E402
+                                ParameterType, SetParametersResult)
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
+                       ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+
+from .units import NS_PER_S  # noqa: E402
+
+
+class ParamError(Exception):
+    """A bad ROS parameter (override, params file or live update): one line for the user."""
+
+
+# -- QoS ---------------------------------------------------------------------------------
+_REL = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_DUR = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+_HIST = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}
+
+
+def qos(topic: str, depth: Optional[int] = None) -> QoSProfile:
+    """The contract's QoS of ``topic`` (``depth`` overrides the history depth, e.g. a recorder)."""
+    t = C.topic(topic)
+    return QoSProfile(reliability=_REL[t.reliability], durability=_DUR[t.durability],
+                      history=_HIST[t.history], depth=depth or t.depth)
+
+
+def qos_dict(profile: QoSProfile) -> dict[str, Any]:
+    """An rclpy QoSProfile as the plain dict :func:`biped_sim.bag.qos_profiles_yaml` takes."""
+    def dur(d) -> Optional[int]:
+        ns = d.nanoseconds
+        return None if ns <= 0 or ns >= 0x7FFFFFFFFFFFFFFF else int(ns)
+
+    def name(policy) -> str:
+        return policy.name.lower()
+
+    return dict(history=name(profile.history), depth=int(profile.depth),
+                reliability=name(profile.reliability), durability=name(profile.durability),
+                deadline_ns=dur(profile.deadline), lifespan_ns=dur(profile.lifespan),
+                liveliness=name(profile.liveliness),
+                liveliness_lease_duration_ns=dur(profile.liveliness_lease_duration),
+                avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def msg_class(type_name: str):
+    """``'sensor_msgs/msg/JointState'`` -> the Python message class."""
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def set_stamp(stamp, ns: int) -> None:
+    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
+
+
+def stamp_ns(stamp) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+# -- parameters from the table -----------------------------------------------------------
+def descriptor(name: str) -> ParameterDescriptor:
+    """A ParameterDescriptor from the parameter table: description, unit, range, choices.
+
+    ROS ranges are closed; open ends of the table (e.g. ``hip_mass > 0``) are enforced by the
+    validation callback, and the descriptor's text says so. ``dynamic_typing`` lets a user
+    write ``a:=120`` for a double; the value is converted and checked against the table.
+    """
+    s = P.spec(name)
+    unit = f" [{s['unit']}]" if s["unit"] else ""
+    d = ParameterDescriptor(name=name, description=f"{s['description']}{unit}; "
+                            f"{P.range_text(name)}", dynamic_typing=True)
+    if s["choices"]:
+        d.additional_constraints = P.range_text(name)
+    elif s["low"] is not None and s["high"] is not None:
+        if s["integer"]:
+            d.integer_range = [IntegerRange(from_value=int(s["low"]), to_value=int(s["high"]), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(s["low"]),
+                                                         to_value=float(s["high"]), step=0.0)]
+        d.additional_constraints = f"range {P.range_text(name)} {s['unit']}".rstrip()
+    return d
+
+
+def declare_table(node, names: Iterable[str]) -> dict[str, Any]:
+    """Declare the table's parameters ``names`` on ``node``; the values, coerced and checked.
+
+    Raises
+    ------
+    ParamError
+        One line naming the parameter, its value and the accepted range.
+    """
+    values: dict[str, Any] = {}
+    for name in names:
+        try:
+            p = node.declare_parameter(name, P.spec(name)["default"], descriptor(name))
+        except Exception as exc:  # rclpy raises several exception types for a bad override
+            raise ParamError(f"parameter {name}: {exc}".splitlines()[0]) from None
+        try:
+            values[name] = P.coerce(name, p.value)
+            P.check_value(name, values[name])
+        except ValueError as exc:
+            raise ParamError(str(exc)) from None
+    return values
+
+
+def table_values(walker: dict[str, Any]) -> P.WalkerParams:
+    """WalkerParams from the declared subset (others at their defaults); ParamError if bad."""
+    try:
+        return P.WalkerParams.from_mapping(walker)
+    except ValueError as exc:
+        raise ParamError(str(exc)) from None
+
+
+def live_update_validator(node, names: Sequence[str], apply: Callable[[dict[str, Any]], None]):
+    """An on-set-parameters callback: check updates against the table, refuse with a reason.
+
+    ``apply(new_values)`` is called with every declared table value after an accepted update
+    (it may raise ValueError for a cross-field problem, which refuses the update too).
+    """
+    names = tuple(names)
+
+    def callback(parameters) -> SetParametersResult:
+        new = {n: node.get_parameter(n).value for n in names}
+        for prm in parameters:
+            if prm.name not in names:
+                continue
+            try:
+                new[prm.name] = P.coerce(prm.name, prm.value)
+                P.check_value(prm.name, new[prm.name])
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        try:
+            apply({n: P.coerce(n, v) for n, v in new.items()})
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+
+
+# -- main loop ---------------------------------------------------------------------------
+class StopFlag:
+    """Set by SIGINT / SIGTERM; the loops poll it (rclpy's own handlers are not installed)."""
+
+    def __init__(self) -> None:
+        self.signal: Optional[str] = None
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    def install(self) -> "StopFlag":
+        def handler(signum, _frame):
+            self.signal = signal.Signals(signum).name
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, handler)
+        return self
+
+
+def init_context(args: Optional[Sequence[str]] = None, domain_id: Optional[int] = None):
+    """A private rclpy Context (own domain id); rclpy's signal handlers are left out."""
+    ctx = rclpy.Context()
+    kw: dict[str, Any] = {}
+    if domain_id is not None:
+        kw["domain_id"] = int(domain_id)
+    rclpy.init(args=list(args) if args is not None else None, context=ctx,
+               signal_handler_options=SignalHandlerOptions.NO, **kw)
+    return ctx
+
+
+def make_executor(ctx):
+    """The C++ EventsExecutor of rclpy (about 10x less per-callback cost than the Python one).
+
+    ``BIPED_EXECUTOR=single`` selects rclpy's SingleThreadedExecutor instead (debugging:
+    its tracebacks are plainer).
+    """
+    if os.environ.get("BIPED_EXECUTOR") == "single":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=ctx)
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=ctx)
+
+
+def spin_until(executor, done: Callable[[], bool], stop: Optional[StopFlag] = None,
+               timeout: Optional[float] = None, poll: float = 0.05,
+               tick: Optional[Callable[[], None]] = None) -> bool:
+    """Spin until ``done()`` (True), a stop signal or ``timeout`` wall seconds (False)."""
+    import time
+    t_end = None if timeout is None else time.monotonic() + timeout
+    while not done():
+        if stop:
+            return False
+        if t_end is not None and time.monotonic() > t_end:
+            return False
+        executor.spin_once(timeout_sec=poll)
+        if tick is not None:
+            tick()
+    return True
+
+
+def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], prog: str) -> int:
+    """``main()`` of a node console script (``ros2 run``-style, accepts ``--ros-args``).
+
+    Exit codes: 0 when the node finished its job, 1 when the run ended badly (fall,
+    timeout: the node logs why), 2 for a bad parameter (one line), 130/143 on SIGINT/SIGTERM.
+    """
+    from rclpy.executors import ExternalShutdownException
+    argv = list(sys.argv if argv is None else argv)
+    if any(a in ("-h", "--help") for a in argv[1:]) and "--ros-args" not in argv:
+        sys.stdout.write(f"usage: {prog} [--ros-args -p NAME:=VALUE ... --params-file FILE]\n"
+                         "  ROS 2 node of the biped_walker stack; parameters: see "
+                         "`ros2 param describe` or msg_configs/*.yaml\n")
+        return 0
+    stop = StopFlag().install()
+    domain = os.environ.get("ROS_DOMAIN_ID")
+    ctx = init_context(argv, int(domain) if domain and domain.isdigit() else None)
+    node = None
+    code = 0
+    try:
+        try:
+            node = make_node(ctx)
+        except ParamError as exc:
+            sys.stderr.write(f"{prog}: error: {exc}\n")
+            return 2
+        executor = make_executor(ctx)
+        executor.add_node(node)
+        peer_gone = getattr(node, "peer_gone", lambda: False)
+        spin_until(executor, lambda: node.finished or peer_gone(), stop)
+        if stop:
+            node.stop(f"stopped by {stop.signal}")
+            spin_until(executor, lambda: node.finished, None, timeout=1.0)
+            code = 130 if stop.signal == "SIGINT" else 143
+        else:
+            code = 0 if getattr(node, "succeeded", True) else 1
+        node.flush()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    return code

@@ -1,0 +1,357 @@
+"""``biped-walk run``: simulator, controller and recorder together (a composition root).
+
+One process by default (three nodes on one private Context and the C++ EventsExecutor), or
+with ``processes=True`` the simulator and the controller as separate OS processes
+(``python -m biped_sim.simulator_node --ros-args --params-file ...``) talking over DDS with
+the recorder in this process. The bag is finalized on every exit path: the end of the
+walk, a fall, a command timeout, SIGINT/SIGTERM, a child process that dies, an exception.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+from . import contract as C
+from . import params as P
+
+SIM_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
+CTL_FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
+              "hip_mass", "foot_mass", "leg_length", "gravity")
+
+
+class RunError(Exception):
+    """A bad run input (params file, bag path, domain id): one line for the user."""
+
+
+@dataclass
+class RunReport:
+    state: str = "not started"           # done, fell, timeout, stopped, error
+    message: str = ""
+    steps_walked: int = 0
+    fall_step: Optional[int] = None
+    bag: Optional[str] = None
+    bag_note: Optional[str] = None
+    published: dict[str, int] = field(default_factory=dict)
+    recorded: dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    signal: Optional[str] = None
+
+    @property
+    def exit_code(self) -> int:
+        if self.signal:
+            return 130 if self.signal == "SIGINT" else 143
+        return {"done": 0, "fell": 3}.get(self.state, 1)
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(state=self.state, message=self.message, steps_walked=self.steps_walked,
+                    fall_step=self.fall_step, bag=self.bag, bag_note=self.bag_note,
+                    published=self.published, recorded=self.recorded, wall_s=self.wall_s,
+                    sim_s=self.sim_s, real_time_factor=(self.sim_s / self.wall_s
+                                                        if self.wall_s > 0 else None),
+                    signal=self.signal)
+
+
+# -- inputs ------------------------------------------------------------------------------
+def read_params_file(path: str) -> dict[str, Any]:
+    """The ``ros__parameters`` of every node section of a params file, merged, validated."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = yaml.safe_load(f)
+    except OSError as exc:
+        raise RunError(f"params file {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise RunError(f"params file {path}: not YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, dict) or not doc:
+        raise RunError(f"params file {path}: expected `<node or /**>: ros__parameters: {{...}}`")
+    merged: dict[str, Any] = {}
+    for node, section in doc.items():
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise RunError(f"params file {path}: section {node!r} has no ros__parameters mapping")
+        merged.update(section["ros__parameters"])
+    merged.pop("use_sim_time", None)
+    merged.pop("wait_for", None)
+    known = {s["name"] for s in P.specs(P.WalkerParams)} | {s["name"] for s in P.specs(P.RunSettings)}
+    unknown = sorted(set(merged) - known)
+    if unknown:
+        raise RunError(f"params file {path}: unknown parameter(s) {', '.join(unknown)}; "
+                       f"accepted: {', '.join(sorted(known))}")
+    return merged
+
+
+def split_values(values: dict[str, Any]) -> tuple[P.WalkerParams, P.RunSettings]:
+    walker = {k: v for k, v in values.items() if k in {s["name"] for s in P.specs(P.WalkerParams)}}
+    run = {k: v for k, v in values.items() if k in {s["name"] for s in P.specs(P.RunSettings)}}
+    return P.WalkerParams.from_mapping(walker), P.RunSettings.from_mapping(run)
+
+
+def node_parameters(params: P.WalkerParams, settings: P.RunSettings) -> dict[str, dict[str, Any]]:
+    """Each node's ROS parameters (what the params file of a ``--processes`` run holds)."""
+    w, r = params.as_dict(), settings.as_dict()
+    sim = {k: w[k] for k in SIM_FIELDS} | r
+    ctl = {k: w[k] for k in CTL_FIELDS} | {"integrator_step": r["integrator_step"],
+                                           "use_sim_time": True}
+    return {C.SIMULATOR_NODE: sim, C.CONTROLLER_NODE: ctl}
+
+
+def check_bag_path(bag: str) -> str:
+    p = Path(bag)
+    if p.is_dir():
+        raise RunError(f"--bag {bag}: is a directory; give a file name such as {bag}/walk.mcap")
+    if not p.parent.exists():
+        raise RunError(f"--bag {bag}: the folder {p.parent} does not exist")
+    if p.suffix != ".mcap":
+        raise RunError(f"--bag {bag}: the file name must end in .mcap")
+    return str(p)
+
+
+# -- progress ----------------------------------------------------------------------------
+class Progress:
+    """A one-line progress bar on stderr (only on a terminal unless forced)."""
+
+    def __init__(self, total: int, enabled: Optional[bool] = None) -> None:
+        self.total = max(total, 1)
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.t0 = time.monotonic()
+        self.last = -1.0
+        self.shown = False
+
+    def update(self, k: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.enabled or (not force and now - self.last < 0.2):
+            return
+        self.last = now
+        frac = min(k / self.total, 1.0)
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        rate = k / max(now - self.t0, 1e-9)
+        sys.stderr.write(f"\rwalking [{bar}] {k}/{self.total} steps  {rate:,.0f} steps/s ")
+        sys.stderr.flush()
+        self.shown = True
+
+    def done(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+# -- running -----------------------------------------------------------------------------
+def run(params: P.WalkerParams, settings: P.RunSettings, *, bag: Optional[str] = None,
+        processes: bool = False, domain_id: int = 0, progress: Optional[bool] = None,
+        compression: str = "zstd", stop=None) -> RunReport:
+    """Walk ``settings.steps`` steps through the ROS nodes; record to ``bag`` if given."""
+    from . import ros_common as R
+    if stop is None:
+        stop = R.StopFlag().install()
+    if bag is not None:
+        bag = check_bag_path(bag)
+    t0 = time.monotonic()
+    report = RunReport(bag=bag)
+    bar = Progress(settings.steps, progress)
+    try:
+        if processes:
+            _run_processes(params, settings, bag, domain_id, bar, compression, stop, report)
+        else:
+            _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report)
+    finally:
+        bar.done()
+        report.wall_s = time.monotonic() - t0
+    return report
+
+
+def _parameters_record(params: P.WalkerParams, settings: P.RunSettings, processes: bool,
+                       domain_id: int) -> dict[str, Any]:
+    rec: dict[str, Any] = dict(params.as_dict())
+    rec.update(settings.as_dict())
+    rec.update(mode="processes" if processes else "one process", domain_id=domain_id,
+               command=" ".join(sys.argv))
+    return rec
+
+
+def _overrides(values: dict[str, Any]):
+    from rclpy.parameter import Parameter
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def _finish_report(report: RunReport, outcome: dict[str, Any], recorder, sim_t_s: float) -> None:
+    if outcome:
+        report.state = outcome.get("state", report.state)
+        report.message = outcome.get("message", "")
+        report.steps_walked = int(outcome.get("steps_walked", 0))
+        fs = outcome.get("fall_step")
+        report.fall_step = int(fs) if fs not in (None, "", "None") else None
+        report.published = {k: int(v) for k, v in outcome.get("published", {}).items()}
+    if recorder is not None:
+        report.recorded = dict(recorder.counts)
+        report.bag_note = recorder.end_note
+    report.sim_s = sim_t_s
+
+
+def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
+    from . import ros_common as R
+    from .recorder_node import RecorderNode
+    from .simulator_node import SimulatorNode
+    from biped_controller.controller_node import ControllerNode
+    import rclpy
+    ctx = R.init_context([], domain_id)
+    nodes = []
+    recorder = None
+    sim = None
+    try:
+        per_node = node_parameters(params, settings)
+        sim_over = _overrides(per_node[C.SIMULATOR_NODE])
+        if bag is not None:
+            recorder = RecorderNode(bag, context=ctx, compression=compression,
+                                    parameters=_parameters_record(params, settings, False, domain_id))
+            from rclpy.parameter import Parameter
+            sim_over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
+        sim = SimulatorNode(context=ctx, parameter_overrides=sim_over)
+        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per_node[C.CONTROLLER_NODE]))
+        nodes += [sim, ctl]
+        ex = R.make_executor(ctx)
+        for n in nodes:
+            ex.add_node(n)
+
+        def done() -> bool:
+            bar.update(sim.k)
+            if recorder is None:
+                return sim.finished
+            return recorder.poll() if sim.finished else (recorder.drain(0.01) and False)
+        R.spin_until(ex, done, stop, poll=0.1)
+        if stop:
+            report.signal = stop.signal
+            sim.stop(f"stopped by {stop.signal}")
+            if recorder is not None:
+                R.spin_until(ex, recorder.poll, None, timeout=2.0, poll=0.05)
+        bar.update(sim.k, force=True)
+    finally:
+        if recorder is not None:
+            recorder.close(None if recorder.final else "the run ended before the simulator's "
+                           "final status")
+        if sim is not None:
+            _finish_report(report, sim.outcome, recorder, sim.t_n * sim.units.time)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
+    from . import ros_common as R
+    import rclpy
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
+    per_node = node_parameters(params, settings)
+    if bag is not None:
+        per_node[C.SIMULATOR_NODE]["wait_for"] = [C.RECORDER_NODE]
+    tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_run_", delete=False)
+    with tmp:
+        yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)
+    ctx = R.init_context([], domain_id)
+    recorder = None
+    children: list[subprocess.Popen] = []
+    try:
+        if bag is not None:
+            from .recorder_node import RecorderNode
+            recorder = RecorderNode(bag, context=ctx, compression=compression,
+                                    parameters=_parameters_record(params, settings, True, domain_id))
+        for module in ("biped_sim.simulator_node", "biped_controller.controller_node"):
+            children.append(subprocess.Popen(
+                [sys.executable, "-m", module, "--ros-args", "--params-file", tmp.name,
+                 "--log-level", "warn"], env=env, start_new_session=True))
+        sim_proc = children[0]
+
+        def done() -> bool:
+            if recorder is not None:
+                bar.update(recorder.steps_recorded)
+                if recorder.poll():
+                    return True
+            if sim_proc.poll() is not None:
+                return recorder is None or recorder.poll() or _drained(recorder)
+            return False
+
+        def _drained(rec) -> bool:
+            # the simulator process is gone: give its last messages a moment, then close
+            _wait(rec.poll, 2.0)
+            if not rec.closed:
+                rec.close(f"the simulator process exited (code {sim_proc.returncode}) "
+                          "before its final status was recorded")
+            return True
+
+        while not done() and not stop:
+            time.sleep(0.005)
+        if stop:
+            report.signal = stop.signal
+            for ch in children:
+                if ch.poll() is None:
+                    ch.send_signal(signal.SIGINT)
+            if recorder is not None:
+                _wait(recorder.poll, 3.0)
+        for ch in children:
+            try:
+                ch.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                ch.kill()
+                ch.wait()
+        if recorder is not None and recorder.final:
+            f = recorder.final
+            published = recorder.published_counts()
+            outcome = dict(state=f.get("state"), message=f.get("message", ""),
+                           steps_walked=int(f.get("steps_walked", 0)),
+                           fall_step=(int(f["step"]) if f.get("state") == "fell" else None),
+                           published=published)
+        else:
+            outcome = dict(state="stopped" if stop else "error",
+                           message=f"simulator exit code {sim_proc.returncode}",
+                           steps_walked=recorder.steps_recorded if recorder else 0)
+        _finish_report(report, outcome, recorder, recorder.sim_s if recorder else 0.0)
+    finally:
+        for ch in children:
+            if ch.poll() is None:
+                ch.kill()
+                ch.wait()
+        if recorder is not None:
+            recorder.close("the run ended before the simulator's final status")
+            report.recorded = dict(recorder.counts)
+            report.bag_note = report.bag_note or recorder.end_note
+            recorder.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        os.unlink(tmp.name)
+
+
+def _wait(done, timeout: float, poll: float = 0.005) -> bool:
+    t_end = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > t_end:
+            return False
+        time.sleep(poll)
+    return True
+
+
+def format_report(report: RunReport) -> str:
+    lines = [f"run: {report.state} after {report.steps_walked} steps"
+             + (f" - {report.message}" if report.message else "")]
+    if report.fall_step is not None:
+        lines.append(f"fall: at step {report.fall_step}")
+    rtf = report.sim_s / report.wall_s if report.wall_s > 0 and report.sim_s > 0 else None
+    lines.append(f"wall time: {report.wall_s:.2f} s" + (f", sim time {report.sim_s:.2f} s, "
+                                                        f"real-time factor {rtf:,.0f}" if rtf else ""))
+    if report.bag:
+        size = os.path.getsize(report.bag) if os.path.exists(report.bag) else 0
+        lines.append(f"bag: {report.bag} ({size / 1e6:.2f} MB)"
+                     + (f" - note: {report.bag_note}" if report.bag_note else ""))
+    topics = [t.name for t in C.topics()]
+    if report.published or report.recorded:
+        lines.append(f"  {'topic':<20} {'published':>10} {'recorded':>10}")
+        for t in topics:
+            pub = report.published.get(t)
+            rec = report.recorded.get(t)
+            lines.append(f"  {t:<20} {'-' if pub is None else pub:>10} {'-' if rec is None else rec:>10}")
+    return "\n".join(lines)

@@ -1,0 +1,97 @@
+# The topic contract of the biped_walker stack (standard common_interfaces types only).
+#
+# Units on the wire are SI (REP 103): rad, rad/s, s, N m, N s. The model runs in the paper's
+# normalised time t_n = t / T with T = sqrt(leg_length / gravity); the nodes convert at their
+# boundary (biped_sim/units.py):
+#   time          t   [s]     = t_n * T
+#   angular rate  w   [rad/s] = w_n / T
+#   hip torque    tau [N m]   = u * foot_mass * gravity * leg_length   (the swing equation of (1)
+#                                divided by m l^2, with time scaled by T)
+#   heel impulse  P   [N s]   = p / T    (the impact map (3) adds sin(beta) p / (l m_H) to the
+#                                normalised rate; dimensionally p = P T)
+# Joint order in every JointState below: [stance_leg, swing_leg] = (theta, gamma) of the model:
+# the stance leg's and the swing leg's angle to the ground normal, positive when the foot is ahead of
+# the hip (+x, the walking direction). Legs swap roles at every heel strike (impact map (2)).
+#
+# Lockstep protocol (request/reply over topics; replies copy the request's header.stamp):
+#   simulator: joint_states (step start, post-impact)  -> controller: hip_torque_cmd
+#   simulator: joint_states samples during the swing, /clock, walker_markers
+#   simulator: heel_strike (pre-impact state)           -> controller: heel_impulse_cmd
+#   simulator: step_summary, then the next step start
+# A reply that does not arrive within the simulator's command_timeout ends the run.
+topics:
+  - topic: joint_states
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
+    units: "position rad, velocity rad/s, effort N m (effort[1] = hip torque on the swing leg)"
+    publisher: biped_simulator
+    subscribers: [biped_controller, biped_recorder]
+    description: >-
+      The walker's joint states at every sample of the global grid t = j / publish_rate (sim
+      time) inside a swing, and at every step start (post-impact state, stamp = strike time).
+      The first joint_states message after a heel_strike (and the very first one) is the
+      measured start state of the step.
+  - topic: /clock
+    type: rosgraph_msgs/msg/Clock
+    qos: {reliability: best_effort, durability: volatile, history: keep_last, depth: 1}
+    units: "s (sim time)"
+    publisher: biped_simulator
+    subscribers: [every node with use_sim_time, biped_recorder]
+    description: Sim time, published with every joint_states message and every heel strike.
+  - topic: heel_strike
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    units: "position rad, velocity rad/s, effort N m"
+    publisher: biped_simulator
+    subscribers: [biped_controller, biped_recorder]
+    description: >-
+      Heel-strike event: the pre-impact state (theta-, theta_dot-, gamma-, gamma_dot-) located
+      on the guard 2 theta + beta = 0; header.stamp = strike time. The simulator then waits for
+      heel_impulse_cmd with the same stamp.
+  - topic: hip_torque_cmd
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    units: "effort N m"
+    publisher: biped_controller
+    subscribers: [biped_simulator, biped_recorder]
+    description: >-
+      The constant hip torque u of the step (12) (or the measured / exact law), name [hip],
+      effort [torque]; header.stamp = the stamp of the step-start joint_states it answers.
+  - topic: heel_impulse_cmd
+    type: geometry_msgs/msg/Vector3Stamped
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    units: "vector.x N s (impulse along the trailing leg, towards the hip); y = z = 0"
+    publisher: biped_controller
+    subscribers: [biped_simulator, biped_recorder]
+    description: >-
+      The heel push-off impulse P of (6) p = a (theta_dot-)^2 + c, header.frame_id
+      trailing_leg; header.stamp = the stamp of the heel_strike it answers.
+  - topic: step_summary
+    type: std_msgs/msg/Float64MultiArray
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    units: "per field, see layout.dim[0].label"
+    publisher: biped_simulator
+    subscribers: [biped_recorder]
+    description: >-
+      One record per completed step k, fields (SI) named in layout.dim[0].label:
+      k, t_start [s], x_k [rad/s], y_k [rad/s], tau_k [s], u_k [N m], P_k [N s],
+      theta0 [rad], gamma0 [rad]. For cross-checking only: analysis reconstructs the stride
+      map from joint_states, heel_strike and the commands.
+  - topic: walker_markers
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
+    units: "m, in frame world (x forward, z up)"
+    publisher: biped_simulator
+    subscribers: [biped_recorder, Foxglove 3D panel]
+    description: >-
+      The walker at marker_rate (sim time): ground, the two legs (one colour each, so the
+      swap at heel strike shows), the hip mass, the last footprints.
+  - topic: diagnostics
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: {reliability: reliable, durability: transient_local, history: keep_last, depth: 10}
+    units: ""
+    publisher: biped_simulator
+    subscribers: [biped_recorder]
+    description: >-
+      The run's state (waiting, walking, done, fell, timeout, stopped) with the step, the
+      reason of a fall and, at the end, the count of messages published per topic.
