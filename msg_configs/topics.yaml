@@ -29,8 +29,8 @@ topics:
     description: >-
       The walker's joint states at every sample of the global grid t = j / publish_rate (sim
       time) inside a swing, and at every step start (post-impact state, stamp = strike time).
-      The first joint_states message after a heel_strike (and the very first one) is the
-      measured start state of the step.
+      A step-start message has an empty effort array and the stamp of the heel strike that
+      ended the previous step (step 0: stamp 0); swing samples carry effort [0, hip torque].
   - topic: /clock
     type: rosgraph_msgs/msg/Clock
     qos: {reliability: best_effort, durability: volatile, history: keep_last, depth: 1}
