@@ -13,6 +13,7 @@ import sys
 from typing import Any, Optional, Sequence
 
 from . import params as P
+from .contract import setup_environment
 
 EXAMPLES = {
     "theory": """examples:
@@ -26,6 +27,11 @@ EXAMPLES = {
     "floquet": """examples:
   biped-walk floquet --plant linear --law paper     # the unstable direction (12) ignores
   biped-walk floquet --plant nonlinear --law exact --json""",
+    "run": """examples:
+  biped-walk run --steps 50 --bag bags/walk.mcap           # the paper's period-1 gait, recorded
+  biped-walk run --params-file msg_configs/paper_period1.yaml --bag bags/p1.mcap
+  biped-walk run --plant nonlinear --law exact --steps 200 --processes --bag /tmp/nl.mcap
+  biped-walk run --a 120 --law exact --steps 300 --real-time 1   # watch it at wall-clock speed""",
     "table": """examples:
   biped-walk table                       # plant x law: steps walked from x0 = -0.21, multipliers
   biped-walk table --markdown --steps 1000""",
@@ -48,16 +54,13 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def setup_environment() -> None:
-    """Defaults the stack relies on: DDS on loopback, the wheels' share/ on the ament index."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 
-def add_param_flags(parser: argparse.ArgumentParser) -> None:
-    """One flag per field of :class:`~biped_sim.params.WalkerParams`, with unit and range."""
-    g = parser.add_argument_group("walker parameters (defaults: the paper's section 4)")
-    for s in P.specs():
+def add_param_flags(parser: argparse.ArgumentParser, table: type = P.WalkerParams,
+                    title: str = "walker parameters (defaults: the paper's section 4)") -> None:
+    """One flag per field of a parameter table (default WalkerParams), with unit and range."""
+    g = parser.add_argument_group(title)
+    for s in P.specs(table):
         names = ["--" + s["name"].replace("_", "-")]
         if s["flag"]:
             names.insert(0, "--" + s["flag"])
@@ -67,14 +70,18 @@ def add_param_flags(parser: argparse.ArgumentParser) -> None:
         if s["choices"]:
             kw["choices"] = s["choices"]
         else:
-            kw["metavar"] = s["name"].upper() if not s["flag"] else s["flag"].upper()
+            kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
         g.add_argument(*names, **kw)
 
 
+def table_args(args: argparse.Namespace, table: type = P.WalkerParams) -> dict[str, Any]:
+    """The flags of ``table`` the user gave (unset ones are left out)."""
+    return {s["name"]: getattr(args, s["name"]) for s in P.specs(table)
+            if getattr(args, s["name"], None) is not None}
+
+
 def params_from_args(args: argparse.Namespace) -> P.WalkerParams:
-    values = {s["name"]: getattr(args, s["name"]) for s in P.specs()
-              if getattr(args, s["name"], None) is not None}
-    return P.WalkerParams.from_mapping(values)
+    return P.WalkerParams.from_mapping(table_args(args))
 
 
 def _steps(text: str) -> int:
@@ -95,6 +102,16 @@ def _step_size(text: str) -> float:
     if not (math.isfinite(h) and 0.0 < h <= 0.5):
         raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 0.5]")
     return h
+
+
+def _domain_id(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (0 to 232)") from None
+    if not 0 <= n <= 232:
+        raise argparse.ArgumentTypeError(f"{n} is outside 0 to 232 (valid ROS 2 domain ids)")
+    return n
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,6 +136,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p = add("floquet", "fixed point and Floquet multipliers of the simulated return map")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p = add("run", "walk through the ROS 2 nodes (simulator, controller, recorder) over pub/sub")
+    add_param_flags(p, P.RunSettings, "run settings (the simulator node's parameters)")
+    p.add_argument("--params-file", metavar="YAML", help="a ros__parameters file (msg_configs/); "
+                   "flags given on the command line override it")
+    p.add_argument("--bag", metavar="PATH.mcap", help="record every topic to this MCAP file")
+    p.add_argument("--processes", action="store_true",
+                   help="simulator and controller as separate OS processes over DDS")
+    p.add_argument("--domain-id", type=_domain_id, default=None,
+                   help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID or 0)")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression (default zstd, as rosbag2)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p = add("table", "every plant x torque law: steps walked, final x_k or the fall, multipliers")
     p.add_argument("--steps", type=_steps, default=1000, help="steps per walk (default 1000)")
     p.add_argument("--markdown", action="store_true", help="a Markdown table (for the README)")
@@ -267,6 +298,31 @@ def cmd_table(params: P.WalkerParams, steps: int, markdown: bool, as_json: bool)
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from .run import RunError, format_report, read_params_file, run, split_values
+    try:
+        values = read_params_file(args.params_file) if args.params_file else {}
+        values.update(table_args(args))
+        values.update(table_args(args, P.RunSettings))
+        params, settings = split_values(values)
+        domain = args.domain_id
+        if domain is None:
+            env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+            if not env.isdigit() or int(env) > 232:
+                raise RunError(f"ROS_DOMAIN_ID={env!r} is not accepted: a whole number 0 to 232")
+            domain = int(env)
+        report = run(params, settings, bag=args.bag, processes=args.processes, domain_id=domain,
+                     progress=args.progress, compression=args.compression)
+    except (RunError, ValueError) as exc:
+        sys.stderr.write(f"biped-walk run: error: {exc}\n")
+        return 2
+    if args.json:
+        print(json.dumps(report.to_json(), indent=2))
+    else:
+        print(format_report(report))
+    return report.exit_code
+
+
 def _add_bifurcation_parser(add) -> None:
     p = add("bifurcation", "bifurcation diagram of x_k over a or c (the paper's Fig 8): stride "
             "map (13) and simulated walker, period-doubling points, Feigenbaum delta, Lyapunov")
@@ -355,6 +411,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     setup_environment()
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "run":
+        return cmd_run(args)
     if args.command == "info":
         from .bag_info import cmd_info
         return cmd_info(args.bag, args.json)
