@@ -1,0 +1,730 @@
+"""``biped-walk analyze BAG``: the stride map of a recorded run, rebuilt from the raw topics.
+
+One streaming pass over the bag (:func:`biped_sim.bag.iter_messages`, one chunk in memory at a
+time). Only per-step scalars are kept (a few floats per step, keyed by stamp); the swing samples
+of ``joint_states``, ``/clock`` and ``walker_markers`` are never stored (markers and clock are not
+even read). What is reconstructed, per step ``k`` (``msg_configs/topics.yaml``):
+
+- the step start ``A_k = (theta0, x_k, gamma0, y_k)``: the ``joint_states`` message with an
+  empty ``effort`` array (stamp ``S_k``; step 0 stamp 0), rates converted back to the paper's
+  normalised units with the bag's own parameters (``w_n = w T``, ``T = sqrt(l/g)``,
+  :mod:`biped_sim.units`);
+- ``u_k``: ``hip_torque_cmd`` stamped ``S_k``, ``effort[0]`` [N m] / (m g l);
+- the pre-impact state: ``heel_strike``, the first strike stamped after ``S_k`` (stamp ``H_k``);
+- ``tau_k = (H_k - S_k) / T``. Stamps are integer nanoseconds, each rounded from the
+  simulator's float sim time, so ``tau_k`` carries up to 1 ns of quantisation error in
+  seconds, i.e. ``1e-9 / T`` normalised (3.13e-9 at l = 1 m, g = 9.8 m/s^2);
+- ``p_k``: ``heel_impulse_cmd`` stamped ``H_k``, ``vector.x`` [N s] times ``T``;
+- ``x_{k+1}`` is the next step start (stamped ``H_k``). After the last completed step of a run
+  the simulator publishes no further start state, so the last ``x``/``y`` are the impact map
+  (3)-(4) applied to that step's ``heel_strike`` and ``heel_impulse_cmd`` (``x_last_source``).
+
+``step_summary`` is decoded only to cross-check (max differences per field, normalised units);
+nothing is taken from it. How the run ended comes from the simulator's final ``diagnostics``
+status (state done / fell / timeout / stopped, message ``"step k: reason"``). A bag truncated by
+a SIGKILL (``Bag.recovered``) is analysed up to its last complete chunk and says so.
+
+CDR decoding: a small hand-written little-endian CDR parser for the four types read
+(``JointState``, ``Vector3Stamped``, ``Float64MultiArray``, ``DiagnosticArray``); it is several
+times faster than ``rclpy.serialization.deserialize_message`` (``scripts/bench_analysis.py``
+measures both) and needs no ROS. ``tests/test_analysis.py`` checks it against rclpy.
+
+Fixed point and multiplier from the data (:func:`estimate_fixed_point`)
+-----------------------------------------------------------------------
+A least-squares fit of the return map ``x_{k+1} = b0 + b1 e_k + b2 e_k^2``, ``e_k = x_k - xc``,
+over the pairs of the last half of the walk (at least 8 pairs when there are that many;
+``xc`` = the window's mean x_k), then ``x*`` = the root of ``b0 + b1 e + b2 e^2 = xc + e``
+nearest the window and the multiplier ``b1 + 2 b2 e*``: the slope of ``x_{k+1} - x*`` against
+``x_k - x*`` at ``x*``, with the curvature taken into account (a straight line through points at
+distance ``d`` biases ``x*`` by about ``f'' d^2 / (2 (1 - lambda))``, 1e-9 after 200 steps at
+a = 117). The stride map (13) is quadratic, so on a walk that follows it the fit is exact up to
+the data's round-off. With fewer than 4 distinct pairs (or a rank-deficient window, e.g. a walk
+sitting on its fixed point) the fit is linear or impossible and says so (``fit.method``).
+Standard errors come from the residuals (``fit.stderr_*``).
+
+Period detection: :func:`biped_sim.bifurcation.detect_period` on the last ``PERIOD_TAIL``
+values of ``x``: the smallest ``p`` whose residuals ``|x_{k+p} - x_k|`` are all
+``<= PERIOD_TOL max(1, max|x|)`` ("settled"), or shrink geometrically in every phase
+(log-linear fit, correlation < -0.999: "converging", e.g. the slow alternating approach at
+``lambda01 = -0.977`` that would otherwise read as period 2); else ``aperiodic``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+import sys
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from . import contract as C
+from . import params as P
+from .bag import Bag, BagError, iter_messages, open_bag
+
+__all__ = ["AnalysisError", "Analysis", "analyze", "estimate_fixed_point", "period_of",
+           "format_report", "plot", "cmd_analyze", "parse_joint_state", "parse_vector3_stamped",
+           "parse_float64_multiarray", "parse_diagnostic_array", "PERIOD_TOL", "PERIOD_TAIL"]
+
+PARAMETERS_RECORD = "biped_walker/parameters"
+RUN_RECORD = "biped_walker/run"
+PERIOD_TOL = 1e-6      # relative to max(1, max|x|), as biped-walk bifurcation's default --tol
+PERIOD_TAIL = 64       # x values examined for the period
+FINAL_STATES = ("done", "fell", "timeout", "stopped")
+NS = 1_000_000_000
+
+
+class AnalysisError(Exception):
+    """A bag that cannot be analysed; ``str()`` is one user-facing line."""
+
+
+# -- CDR (little endian, XCDR1 as rmw_fastrtps writes it) --------------------------------------
+# Alignment is relative to the byte after the 4-byte encapsulation header; with that origin at 4,
+# 4-byte alignment of the relative offset is 4-byte alignment of the absolute one, and 8-byte
+# alignment means ``off % 8 == 4``.
+
+_U32 = struct.Struct("<I").unpack_from
+_STAMP = struct.Struct("<iI").unpack_from
+_D3 = struct.Struct("<3d").unpack_from
+_DOUBLES: dict[int, Any] = {}
+
+
+def _doubles(n: int):
+    s = _DOUBLES.get(n)
+    if s is None:
+        s = _DOUBLES[n] = struct.Struct(f"<{n}d").unpack_from
+    return s
+
+
+def _check_le(d) -> None:
+    if len(d) < 16 or d[1] != 1:
+        raise ValueError("not little-endian plain CDR (encapsulation "
+                         f"{bytes(d[:4]).hex() if len(d) >= 4 else 'missing'})")
+
+
+def _string(d, off: int) -> tuple[str, int]:
+    off += (-off) & 3
+    (n,) = _U32(d, off)
+    off += 4
+    if n == 0 or off + n > len(d):
+        raise ValueError("bad string length")
+    return bytes(d[off:off + n - 1]).decode("utf-8"), off + n
+
+
+def _header(d) -> tuple[int, int]:
+    """(stamp ns, offset after header.frame_id)."""
+    sec, nsec = _STAMP(d, 4)
+    (n,) = _U32(d, 12)
+    return sec * NS + nsec, 16 + n
+
+
+def parse_joint_state(d, want_values: bool = True):
+    """``(stamp_ns, position, velocity, effort)`` of a CDR ``sensor_msgs/JointState``.
+
+    With ``want_values=False`` only the stamp and ``len(effort)`` are returned as
+    ``(stamp_ns, None, None, n_effort)`` (the arrays are skipped, not unpacked).
+    """
+    _check_le(d)
+    stamp, off = _header(d)
+    off += (-off) & 3
+    (n,) = _U32(d, off)
+    off += 4
+    for _ in range(n):
+        (m,) = _U32(d, off)
+        off += 4 + m
+        off += (-off) & 3
+    out = []
+    for _ in range(3):
+        off += (-off) & 3
+        (m,) = _U32(d, off)
+        off += 4
+        if m:
+            if off & 7 != 4:
+                off += 4
+            if off + 8 * m > len(d):
+                raise ValueError("array runs past the message")
+            out.append(_doubles(m)(d, off) if want_values else m)
+            off += 8 * m
+        else:
+            out.append(() if want_values else 0)
+    if not want_values:
+        return stamp, None, None, out[2]
+    return stamp, out[0], out[1], out[2]
+
+
+def parse_vector3_stamped(d) -> tuple[int, float, float, float]:
+    """``(stamp_ns, x, y, z)`` of a CDR ``geometry_msgs/Vector3Stamped``."""
+    _check_le(d)
+    stamp, off = _header(d)
+    off += (-off) & 3
+    if off & 7 != 4:
+        off += 4
+    x, y, z = _D3(d, off)
+    return stamp, x, y, z
+
+
+def parse_float64_multiarray(d) -> tuple[list[str], tuple]:
+    """``(dim labels, data)`` of a CDR ``std_msgs/Float64MultiArray``."""
+    _check_le(d)
+    (n,) = _U32(d, 4)
+    off = 8
+    labels = []
+    for _ in range(n):
+        label, off = _string(d, off)
+        off += (-off) & 3
+        off += 8                               # size, stride
+        labels.append(label)
+    off += (-off) & 3
+    off += 4                                   # data_offset
+    (m,) = _U32(d, off)
+    off += 4
+    if m and off & 7 != 4:
+        off += 4
+    if off + 8 * m > len(d):
+        raise ValueError("array runs past the message")
+    return labels, _doubles(m)(d, off) if m else ()
+
+
+def parse_diagnostic_array(d) -> tuple[int, list[dict]]:
+    """``(stamp_ns, [ {level, name, message, hardware_id, values: {key: value}} ])``."""
+    _check_le(d)
+    stamp, off = _header(d)
+    off += (-off) & 3
+    (n,) = _U32(d, off)
+    off += 4
+    out = []
+    for _ in range(n):
+        level = d[off]
+        off += 1
+        name, off = _string(d, off)
+        message, off = _string(d, off)
+        hw, off = _string(d, off)
+        off += (-off) & 3
+        (m,) = _U32(d, off)
+        off += 4
+        values = {}
+        for _ in range(m):
+            k, off = _string(d, off)
+            v, off = _string(d, off)
+            values[k] = v
+        out.append(dict(level=level, name=name, message=message, hardware_id=hw, values=values))
+    return stamp, out
+
+
+# -- parameters ---------------------------------------------------------------------------------
+
+def bag_parameters(bag: Bag) -> tuple[P.WalkerParams, dict[str, Any]]:
+    """The walker parameters of the run (metadata ``biped_walker/parameters``) and the rest."""
+    rec = bag.metadata.get(PARAMETERS_RECORD)
+    if not rec:
+        raise AnalysisError(f"{bag.path}: no '{PARAMETERS_RECORD}' metadata record, so the SI "
+                            "values cannot be converted to the paper's units; accepted: bags "
+                            "recorded by biped-walk run")
+    names = {s["name"]: s for s in P.specs(P.WalkerParams)}
+    walker: dict[str, Any] = {}
+    other: dict[str, Any] = {}
+    for k, v in rec.items():
+        spec = names.get(k)
+        if spec is not None and isinstance(spec["default"], str):
+            val: Any = v
+        else:
+            try:
+                val = json.loads(v)
+            except (TypeError, ValueError):
+                val = v
+        (walker if spec is not None else other)[k] = val
+    try:
+        return P.WalkerParams.from_mapping(walker), other
+    except (ValueError, TypeError) as exc:
+        raise AnalysisError(f"{bag.path}: bad '{PARAMETERS_RECORD}' record: {exc}") from None
+
+
+# -- estimates ----------------------------------------------------------------------------------
+
+def estimate_fixed_point(x, min_pairs: int = 8) -> dict[str, Any]:
+    """Fixed point and multiplier of the return map ``x_k -> x_{k+1}`` from an orbit.
+
+    See the module docstring. Returns ``dict(fixed_point, multiplier, method, pairs, window,
+    residual_rms, stderr_fixed_point, stderr_multiplier)``; the estimates are None when the
+    window cannot determine them.
+    """
+    x = np.asarray(x, dtype=float)
+    out: dict[str, Any] = dict(fixed_point=None, multiplier=None, method="none", pairs=0,
+                               window=None, residual_rms=None, stderr_fixed_point=None,
+                               stderr_multiplier=None)
+    n = x.size - 1
+    if n < 2 or not np.all(np.isfinite(x)):
+        out["method"] = "none: fewer than 2 steps (or non-finite x)"
+        return out
+    m = min(n, max(n // 2, min_pairs))
+    xs, xn = x[n - m:n], x[n - m + 1:]
+    out["pairs"], out["window"] = int(m), [int(n - m), int(n)]
+    xc = float(np.mean(xs))
+    e = xs - xc
+    h = float(np.max(np.abs(e)))
+    if h <= 1e-14 * max(1.0, abs(xc)):
+        out["method"] = "none: the window's x_k do not vary (the orbit sits on its fixed point)"
+        if float(np.max(np.abs(xn - xs))) <= 1e-14 * max(1.0, abs(xc)):
+            out.update(fixed_point=float(xn[-1]), method="none: x_k constant; fixed point = "
+                       "last x_k, multiplier undetermined")
+        return out
+    for deg in ((2, 1) if m >= 4 else (1,)):
+        z = e / h
+        A = np.vander(z, deg + 1, increasing=True)
+        coef, _res, rank, _sv = np.linalg.lstsq(A, xn, rcond=None)
+        if rank < deg + 1:
+            continue
+        b = coef / h ** np.arange(deg + 1)            # in powers of e
+        resid = xn - A @ coef
+        dof = m - (deg + 1)
+        s2 = float(resid @ resid) / dof if dof > 0 else math.nan
+        cov = np.linalg.pinv(A.T @ A) * s2 / np.outer(h ** np.arange(deg + 1),
+                                                      h ** np.arange(deg + 1))
+        if deg == 2 and b[2] != 0.0:
+            # b2 e^2 + (b1 - 1) e + (b0 - xc) = 0, root nearest e = 0 (stable form)
+            qa, qb, qc = b[2], b[1] - 1.0, b[0] - xc
+            disc = qb * qb - 4.0 * qa * qc
+            if disc < 0.0:
+                continue
+            q = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
+            roots = [r for r in (q / qa, qc / q if q != 0.0 else math.inf) if math.isfinite(r)]
+            es = min(roots, key=abs)
+            lam = b[1] + 2.0 * b[2] * es
+            g_lam = np.array([0.0, 1.0, 2.0 * es])
+        else:
+            if deg == 2 or b[1] == 1.0:
+                continue
+            es = (b[0] - xc) / (1.0 - b[1])
+            lam = b[1]
+            g_lam = np.array([0.0, 1.0])
+        # x* solves F(e*, b) = 0 with F = sum b_i e^i - xc - e: de*/db_i = -e*^i / (lam - 1)
+        g_x = -(es ** np.arange(deg + 1)) / (lam - 1.0)
+        se_x = math.sqrt(max(float(g_x @ cov @ g_x), 0.0)) if math.isfinite(s2) else None
+        se_l = math.sqrt(max(float(g_lam @ cov @ g_lam), 0.0)) if math.isfinite(s2) else None
+        out.update(fixed_point=float(xc + es), multiplier=float(lam),
+                   method=("quadratic" if deg == 2 else "linear") + " least squares of x_{k+1} "
+                   "on x_k over the last pairs",
+                   residual_rms=float(math.sqrt(float(resid @ resid) / m)),
+                   stderr_fixed_point=se_x, stderr_multiplier=se_l)
+        return out
+    out["method"] = "none: the window does not determine a fit"
+    return out
+
+
+def period_of(x, tail: int = PERIOD_TAIL, tol: float = PERIOD_TOL) -> dict[str, Any]:
+    """Period of the tail of ``x``: see the module docstring."""
+    from .bifurcation import detect_period
+    pts = np.asarray(x, dtype=float)[-tail:]
+    out: dict[str, Any] = dict(period="aperiodic", status="aperiodic", tail=int(pts.size),
+                               tol=tol, points=None, max_residual=None)
+    if pts.size < 4:
+        out.update(period="unknown", status="too few steps")
+        return out
+    p = detect_period(pts, tol)
+    if p is None:
+        return out
+    r = np.abs(pts[p:] - pts[:-p])
+    big = max(1.0, float(np.max(np.abs(pts))))
+    out.update(period=int(p), status="settled" if float(np.max(r)) <= tol * big else "converging",
+               points=sorted(float(v) for v in pts[-p:]), max_residual=float(np.max(r)))
+    return out
+
+
+# -- the pass over the bag ----------------------------------------------------------------------
+
+@dataclass
+class Analysis:
+    """What :func:`analyze` found; :meth:`to_json` is ``biped-walk analyze --json``."""
+
+    path: str
+    params: P.WalkerParams
+    settings: dict
+    x: np.ndarray
+    y: np.ndarray
+    theta0: np.ndarray
+    gamma0: np.ndarray
+    tau: np.ndarray
+    u: np.ndarray
+    p: np.ndarray
+    strike: np.ndarray
+    x_last_source: str
+    fit: dict
+    period: dict
+    theory: dict
+    final: Optional[dict]
+    fell: Optional[bool]
+    fall_step: Optional[int]
+    fall_reason: Optional[str]
+    recovered: bool
+    recovery_note: Optional[str]
+    summary_crosscheck: Optional[dict]
+    messages: int
+    counts: dict
+    notes: list = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return int(self.tau.size)
+
+    def to_json(self) -> dict[str, Any]:
+        th = self.theory
+        fp, lam = self.fit["fixed_point"], self.fit["multiplier"]
+        return dict(
+            bag=self.path, steps=self.steps, x=self.x.tolist(), y=self.y.tolist(),
+            theta0=self.theta0.tolist(), gamma0=self.gamma0.tolist(), tau=self.tau.tolist(),
+            u=self.u.tolist(), p=self.p.tolist(), strike=self.strike.tolist(),
+            x_last_source=self.x_last_source,
+            tau_quantisation=1e-9 / self.params.time_scale,
+            period=self.period["period"], period_detail=self.period,
+            fixed_point_estimate=fp, multiplier_estimate=lam, fit=self.fit,
+            fixed_point_minus_x01=(None if fp is None or th.get("x01") is None
+                                   else fp - th["x01"]),
+            multiplier_minus_lambda01=(None if lam is None or th.get("lambda01") is None
+                                       else lam - th["lambda01"]),
+            theory=th, fell=self.fell, fall_step=self.fall_step, fall_reason=self.fall_reason,
+            final_status=self.final, recovered=self.recovered, recovery_note=self.recovery_note,
+            summary_crosscheck=self.summary_crosscheck, parameters=self.params.as_dict(),
+            settings=self.settings, messages=self.messages, counts=self.counts, notes=self.notes)
+
+
+def _topic_key(name: str) -> str:
+    return name.lstrip("/")
+
+
+_NEEDED = (C.JOINT_STATES, C.HEEL_STRIKE, C.HIP_TORQUE_CMD, C.HEEL_IMPULSE_CMD)
+_READ = _NEEDED + (C.STEP_SUMMARY, C.DIAGNOSTICS)
+
+
+def analyze(path_or_bag) -> Analysis:
+    """Stream the bag once and rebuild the walk; raises :class:`BagError` / :class:`AnalysisError`."""
+    bag = path_or_bag if isinstance(path_or_bag, Bag) else open_bag(path_or_bag)
+    params, other = bag_parameters(bag)
+    types = {_topic_key(t): i.type for t, i in bag.topics.items()}
+    contract = {t.name.lstrip("/"): t.type for t in C.topics()}
+    missing = [t for t in _NEEDED if t not in types]
+    if missing:
+        raise AnalysisError(f"{bag.path}: no {', '.join(missing)} topic(s); accepted: a bag of "
+                            "the biped_walker contract (msg_configs/topics.yaml), with "
+                            + ", ".join(_NEEDED))
+    for t in _READ:
+        if t in types and types[t] != contract[_topic_key(t)]:
+            raise AnalysisError(f"{bag.path}: topic {t} has type {types[t]}; the contract "
+                                f"says {contract[_topic_key(t)]}")
+    wanted = [name for name in bag.topics if _topic_key(name) in _READ]
+    T = params.time_scale
+    torque_unit = params.foot_mass * params.gravity * params.leg_length
+    starts: dict[int, tuple] = {}
+    torques: dict[int, float] = {}
+    strikes: dict[int, tuple] = {}
+    impulses: dict[int, float] = {}
+    summaries: list[tuple] = []
+    summary_labels: Optional[list[str]] = None
+    final: Optional[dict] = None
+    counts = {t: 0 for t in _READ}
+    notes: list[str] = []
+    JS, HS, TQ, IM, SU, DG = (f for f in _READ)
+    pjs = parse_joint_state
+    n = 0
+    topic = ""
+    try:
+        for topic, _type, _log, _pub, d in iter_messages(bag, wanted):
+            n += 1
+            key = topic[1:] if topic[:1] == "/" else topic
+            if key == JS:
+                stamp, _, _, ne = pjs(d, False)
+                if ne == 0:
+                    stamp, pos, vel, _ = pjs(d)
+                    starts[stamp] = (pos[0], vel[0] * T, pos[1], vel[1] * T)
+            elif key == HS:
+                stamp, pos, vel, _ = pjs(d)
+                strikes[stamp] = (pos[0], vel[0] * T, pos[1], vel[1] * T)
+            elif key == TQ:
+                stamp, _, _, eff = pjs(d)
+                torques[stamp] = eff[0] / torque_unit if len(eff) == 1 else math.nan
+            elif key == IM:
+                stamp, px, _, _ = parse_vector3_stamped(d)
+                impulses[stamp] = px * T
+            elif key == SU:
+                labels, data = parse_float64_multiarray(d)
+                summary_labels = labels
+                summaries.append(data)
+            elif key == DG:
+                _stamp, statuses = parse_diagnostic_array(d)
+                for st in statuses:
+                    if st["name"] == C.SIMULATOR_NODE and st["values"].get("state") in FINAL_STATES:
+                        final = dict(state=st["values"]["state"], message=st["message"],
+                                     step=st["values"].get("step"), level=st["level"])
+            counts[key] += 1
+    except (ValueError, struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise AnalysisError(f"{bag.path}: message {n} on {topic} cannot be decoded as CDR "
+                            f"({exc})") from None
+
+    # -- assemble the steps: S_0 < H_0 = S_1 < H_1 = ... ----------------------------------
+    S = sorted(starts)
+    H = sorted(strikes)
+    if not S:
+        raise AnalysisError(f"{bag.path}: no step-start joint_states message (empty effort); "
+                            "nothing to analyse")
+    xs, ys, th0, ga0 = [], [], [], []
+    taus, us, ps, pre = [], [], [], []
+    hi = 0
+    x_last_source = "joint_states step start"
+    beta = params.strike_angle
+    cb = math.cos(beta)
+    for k, s_ns in enumerate(S):
+        a = starts[s_ns]
+        xs.append(a[1]); ys.append(a[3]); th0.append(a[0]); ga0.append(a[2])
+        while hi < len(H) and H[hi] <= s_ns:
+            hi += 1
+        u = torques.get(s_ns)
+        if u is None or not math.isfinite(u) or hi >= len(H):
+            break                              # the step was not completed
+        h_ns = H[hi]
+        if k + 1 < len(S) and S[k + 1] < h_ns:
+            notes.append(f"step {k}: a step start at {S[k + 1]} ns precedes its heel strike "
+                         f"{h_ns} ns; stopped there")
+            break
+        p = impulses.get(h_ns)
+        if p is None:
+            break
+        taus.append((h_ns - s_ns) / NS / T)
+        us.append(u)
+        ps.append(p)
+        pre.append(strikes[h_ns])
+        if k + 1 < len(S):
+            if S[k + 1] != h_ns:
+                notes.append(f"step {k + 1}: start stamp {S[k + 1]} ns differs from the heel "
+                             f"strike {h_ns} ns")
+        else:
+            v = strikes[h_ns]
+            thd = cb * v[1] + params.impulse_scale * p          # impact map (3)
+            xs.append(thd); ys.append(cb * thd); th0.append(v[2]); ga0.append(v[0])
+            x_last_source = ("impact map (3)-(4) on the last heel_strike and heel_impulse_cmd "
+                             "(no step-start message follows the last completed step)")
+    steps = len(taus)
+    if len(xs) > steps + 1:
+        del xs[steps + 1:], ys[steps + 1:], th0[steps + 1:], ga0[steps + 1:]
+    x = np.array(xs)
+    tau = np.array(taus)
+
+    # -- how it ended ------------------------------------------------------------------------
+    fell = fall_step = fall_reason = None
+    if final is not None:
+        fell = final["state"] == "fell"
+        if fell:
+            fall_reason = final["message"]
+            try:
+                fall_step = int(final["step"])
+            except (TypeError, ValueError):
+                fall_step = None
+        if final.get("step") not in (None, "") and str(steps) != str(final["step"]):
+            notes.append(f"the final status names step {final['step']}; {steps} steps were "
+                         "reconstructed")
+    else:
+        notes.append("no final simulator status in the bag: how the run ended is unknown")
+
+    # -- cross-check against step_summary ---------------------------------------------------
+    cross = None
+    if summaries:
+        labels = (summary_labels[0].split(",") if summary_labels else list(C.SUMMARY_FIELDS))
+        col = {name: i for i, name in enumerate(labels)}
+        ours = dict(t_start=None, x=x, y=np.array(ys), tau=tau, u=np.array(us), P=np.array(ps),
+                    theta0=np.array(th0), gamma0=np.array(ga0))
+        scale = dict(t_start=1.0, x=T, y=T, tau=1.0 / T, u=1.0 / torque_unit, P=T,
+                     theta0=1.0, gamma0=1.0)
+        diffs: dict[str, Optional[float]] = {}
+        matched = 0
+        per_field: dict[str, float] = {f: 0.0 for f in scale}
+        for rec in summaries:
+            try:
+                k = int(rec[col["k"]])
+            except (KeyError, IndexError, ValueError):
+                continue
+            if not 0 <= k < steps:
+                continue
+            matched += 1
+            for f, sc in scale.items():
+                if f not in col:
+                    continue
+                if f == "t_start":
+                    ref = S[k] / NS
+                    got = rec[col[f]]
+                else:
+                    ref = float(ours[f][k])
+                    got = rec[col[f]] * sc
+                per_field[f] = max(per_field[f], abs(got - ref))
+        diffs = {f: (v if matched else None) for f, v in per_field.items()}
+        cross = dict(records=len(summaries), matched=matched, max_abs_diff=diffs,
+                     units="normalised (t_start: s)", note=(
+                         "tau differs by up to the 1 ns stamp quantisation / T; the others by "
+                         "the SI round trip (ulps)"))
+
+    from .theory import theory
+    th = theory(params).to_json()
+    fit = estimate_fixed_point(x)
+    per = period_of(x)
+    settings = {k: other[k] for k in (s["name"] for s in P.specs(P.RunSettings)) if k in other}
+    return Analysis(
+        path=bag.path, params=params, settings=settings, x=x, y=np.array(ys),
+        theta0=np.array(th0), gamma0=np.array(ga0), tau=tau, u=np.array(us), p=np.array(ps),
+        strike=np.array(pre).reshape(-1, 4), x_last_source=x_last_source, fit=fit, period=per,
+        theory=th, final=final, fell=fell, fall_step=fall_step, fall_reason=fall_reason,
+        recovered=bag.recovered, recovery_note=bag.recovery_note, summary_crosscheck=cross,
+        messages=n, counts={k: v for k, v in counts.items()}, notes=notes)
+
+
+# -- output -------------------------------------------------------------------------------------
+
+def _g(v, fmt: str = ".10g") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "-"
+    return format(v, fmt) if isinstance(v, (int, float)) else str(v)
+
+
+def format_report(a: Analysis) -> str:
+    p = a.params
+    th = a.theory
+    L = [f"bag: {a.path}" + ("  [RECOVERED: " + (a.recovery_note or "") + "]" if a.recovered
+                             else ""),
+         f"run: plant {p.plant}, law {p.torque_law}, a = {p.impulse_gain_a:g}, "
+         f"c = {p.impulse_offset_c:g}, beta = {p.strike_angle:g} rad, x0 = {p.x0:g}; "
+         f"T = sqrt(l/g) = {p.time_scale:.9g} s",
+         f"messages read: {a.messages} ({', '.join(f'{k} {v}' for k, v in a.counts.items())})"]
+    if a.final is None:
+        L.append(f"end: unknown (no final simulator status); {a.steps} steps reconstructed")
+    else:
+        L.append(f"end: {a.final['state']} - {a.final['message']}; {a.steps} steps reconstructed")
+    if a.fell:
+        L.append(f"FELL at step {a.fall_step}: {a.fall_reason}")
+    L.append("")
+    L.append(f"{'k':>7}{'x_k':>17}{'y_k':>17}{'tau_k':>13}{'u_k':>14}{'p_k':>14}"
+             f"{'theta0-beta/2':>15}")
+    n = a.steps
+    show = list(range(n)) if n <= 20 else list(range(8)) + [None] + list(range(n - 8, n))
+    for k in show:
+        if k is None:
+            L.append(f"{'...':>7}")
+            continue
+        L.append(f"{k:>7}{a.x[k]:>17.12f}{a.y[k]:>17.12f}{a.tau[k]:>13.8f}{a.u[k]:>14.9f}"
+                 f"{a.p[k]:>14.9f}{a.theta0[k] - 0.5 * p.strike_angle:>15.3e}")
+    if a.x.size > n:
+        L.append(f"{n:>7}{a.x[n]:>17.12f}{a.y[n]:>17.12f}   (start of step {n}"
+                 + (", from the impact map)" if a.x_last_source.startswith("impact") else ")"))
+    L.append(f"tau from integer-ns stamps: quantisation 1 ns = {1e-9 / p.time_scale:.3g} "
+             "normalised")
+    L.append("")
+    per = a.period
+    L.append(f"period (last {per['tail']} x_k, tol {per['tol']:g} x max(1,|x|)): {per['period']}"
+             f" ({per['status']})" + (f", points {', '.join(f'{v:.10f}' for v in per['points'])}"
+                                      if per.get("points") else ""))
+    f = a.fit
+    L.append(f"return map fit: {f['method']}" + (f", {f['pairs']} pairs (steps {f['window'][0]}"
+                                                 f"..{f['window'][1]})" if f["pairs"] else ""))
+    rows = [("fixed point x*", f["fixed_point"], th.get("x01"), "x01 (14)", f["stderr_fixed_point"]),
+            ("multiplier", f["multiplier"], th.get("lambda01"), "lambda01 (18)",
+             f["stderr_multiplier"])]
+    L.append(f"  {'':<16}{'from the bag':>18}{'theory':>18}{'difference':>13}{'std. err.':>11}")
+    for name, est, ref, label, se in rows:
+        diff = None if est is None or ref is None else est - ref
+        L.append(f"  {name:<16}{_g(est, '.12f'):>18}{_g(ref, '.12f'):>18}{_g(diff, '.2e'):>13}"
+                 f"{_g(se, '.1e'):>11}  {label}")
+    if th.get("x03") is not None:
+        L.append(f"  period-2 points (22): x03 = {th['x03']:.10f}, x04 = {th['x04']:.10f}"
+                 f" (a > a1 = {th['a1']:.6g}; walkable: {'yes' if th['period2_feasible'] else 'no'})")
+    else:
+        L.append(f"  no period-2 orbit of (13) at this a (a1 = {th['a1']:.6g})")
+    c = a.summary_crosscheck
+    if c is None:
+        L.append("step_summary: not in the bag (no cross-check)")
+    else:
+        L.append(f"step_summary cross-check ({c['matched']} of {c['records']} records matched), "
+                 "max |difference|: " + ", ".join(f"{k} {_g(v, '.2e')}"
+                                                   for k, v in c["max_abs_diff"].items()))
+    for note in a.notes:
+        L.append(f"note: {note}")
+    return "\n".join(L)
+
+
+def plot(a: Analysis, out_dir: str) -> list[str]:
+    """x_k time series, return map (diagonal, theory's x01), cobweb: PNGs in ``out_dir``.
+
+    Uses matplotlib's object API (no pyplot, no backend choice here: the CLI selects Agg).
+    """
+    from matplotlib.figure import Figure
+    os.makedirs(out_dir, exist_ok=True)
+    x = a.x
+    x01 = a.theory.get("x01")
+    files = []
+
+    fig = Figure(figsize=(7, 4))
+    ax = fig.add_subplot()
+    ax.plot(np.arange(x.size), x, ".-", ms=3, lw=0.6, label="x_k from the bag")
+    if x01 is not None:
+        ax.axhline(x01, color="C3", lw=0.8, ls="--", label=f"x01 (14) = {x01:.6f}")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("x_k = theta_dot at step start (normalised)")
+    ax.set_title(f"{a.params.plant}/{a.params.torque_law}, a = {a.params.impulse_gain_a:g}"
+                 + (f": fell at step {a.fall_step}" if a.fell else ""))
+    ax.legend(fontsize=8)
+    files.append(os.path.join(out_dir, "x_series.png"))
+    fig.savefig(files[-1], dpi=110)
+
+    from .theory import stride_map
+    lo = float(np.min(x)) if x.size else -0.25
+    hi = float(np.max(x)) if x.size else -0.15
+    pad = max(0.1 * (hi - lo), 1e-4)
+    grid = np.linspace(lo - pad, hi + pad, 200)
+    for name in ("return_map.png", "cobweb.png"):
+        fig = Figure(figsize=(5.5, 5.5))
+        ax = fig.add_subplot()
+        ax.plot(grid, grid, color="0.5", lw=0.8, label="diagonal")
+        ax.plot(grid, [stride_map(v, a.params) for v in grid], color="C2", lw=0.8,
+                label="stride map (13)")
+        if name == "return_map.png":
+            ax.plot(x[:-1], x[1:], ".", ms=4, label="(x_k, x_{k+1}) from the bag")
+        else:
+            r = np.repeat(x, 2)          # (x0,x0) (x0,x1) (x1,x1) (x1,x2) ...
+            cx, cy = r[:-1], r[1:]
+            ax.plot(cx, cy, lw=0.6, label="cobweb of the bag's x_k")
+        if x01 is not None:
+            ax.plot([x01], [x01], "o", mfc="none", color="C3", label=f"x01 (14) = {x01:.6f}")
+        ax.set_xlabel("x_k")
+        ax.set_ylabel("x_{k+1}")
+        ax.set_xlim(grid[0], grid[-1])
+        ax.set_ylim(grid[0], grid[-1])
+        ax.legend(fontsize=8)
+        files.append(os.path.join(out_dir, name))
+        fig.savefig(files[-1], dpi=110)
+    return files
+
+
+def cmd_analyze(path: str, as_json: bool, plots: Optional[str]) -> int:
+    """``biped-walk analyze``: a bad bag is one line on stderr and exit code 2."""
+    try:
+        a = analyze(path)
+    except (BagError, AnalysisError) as exc:
+        sys.stderr.write(f"biped-walk analyze: error: {exc}\n")
+        return 2
+    files = []
+    if plots:
+        import matplotlib
+        matplotlib.use("Agg")
+        try:
+            files = plot(a, plots)
+        except OSError as exc:
+            sys.stderr.write(f"biped-walk analyze: error: --plots {plots}: {exc.strerror}\n")
+            return 2
+    if as_json:
+        out = a.to_json()
+        if plots:
+            out["plots"] = files
+        print(json.dumps(out))
+    else:
+        print(format_report(a))
+        for f in files:
+            print(f"plot: {f}")
+    return 0
