@@ -35,6 +35,10 @@ EXAMPLES = {
     "table": """examples:
   biped-walk table                       # plant x law: steps walked from x0 = -0.21, multipliers
   biped-walk table --markdown --steps 1000""",
+    "analyze": """examples:
+  biped-walk analyze bags/walk.mcap                # x_k, tau_k, u_k, p_k, period, fixed point vs (14)
+  biped-walk analyze bags/walk.mcap --json         # the same as JSON
+  biped-walk analyze bags/walk.mcap --plots figs/  # x_k series, return map, cobweb (PNG)""",
     "info": """examples:
   biped-walk info bags/run.mcap          # duration, start/end, per-topic type, count and QoS
   biped-walk info bags/run.mcap --json   # the same as JSON
@@ -160,6 +164,16 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=EXAMPLES["info"], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="the .mcap file")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p = sub.add_parser("analyze", help="the stride map of a recorded run, rebuilt from the bag",
+                       description="rebuild x_k, y_k, tau_k, u_k, p_k of every step from the raw "
+                                   "topics of a bag, estimate the fixed point and multiplier, "
+                                   "detect the period, compare with the theory (14), (18), (22)",
+                       epilog=EXAMPLES["analyze"],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="the .mcap file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plots", metavar="DIR", default=None,
+                   help="write x_series.png, return_map.png, cobweb.png into DIR")
     _add_bifurcation_parser(add)
     return parser
 
@@ -413,6 +427,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "run":
         return cmd_run(args)
+    if args.command == "analyze":
+        from .analysis import cmd_analyze
+        return cmd_analyze(args.bag, args.json, args.plots)
     if args.command == "info":
         from .bag_info import cmd_info
         return cmd_info(args.bag, args.json)
