@@ -175,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", default=None,
                    help="write x_series.png, return_map.png, cobweb.png into DIR")
     _add_bifurcation_parser(add)
+    from .replay import add_parser as _add_replay_parser
+    _add_replay_parser(sub, add_param_flags, _domain_id)
     return parser
 
 
@@ -430,6 +432,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.command == "analyze":
         from .analysis import cmd_analyze
         return cmd_analyze(args.bag, args.json, args.plots)
+    if args.command == "replay":
+        from .replay import cmd_replay
+        return cmd_replay(args, table_args)
     if args.command == "info":
         from .bag_info import cmd_info
         return cmd_info(args.bag, args.json)
