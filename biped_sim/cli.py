@@ -50,6 +50,12 @@ EXAMPLES = {
 }
 
 
+FIGURES_EXAMPLES = """examples:
+  biped-walk figures --out docs                     # Figs 6-12, cobweb, stick figures (300 steps)
+  biped-walk figures --out /tmp/f --steps 40 --only fig6,fig7
+  biped-walk figures --out docs --keep-bags /tmp/bags --domain-id 42"""
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors and exit code 2."""
 
@@ -177,6 +183,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bifurcation_parser(add)
     from .replay import add_parser as _add_replay_parser
     _add_replay_parser(sub, add_param_flags, _domain_id)
+    p = sub.add_parser("figures", help="the paper's Figs 6-12 (and a cobweb, stick figures) "
+                       "from bags recorded through the ROS nodes",
+                       description="record each scenario through the ROS nodes (one process) to "
+                       "an MCAP bag, decode the bags and draw fig6..fig12, cobweb, stick "
+                       "(biped_sim/figures.py; docs/figures.md)", epilog=FIGURES_EXAMPLES,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="figures", help="output folder (default ./figures)")
+    p.add_argument("--steps", type=_steps, default=300, help="steps per recorded walk (default "
+                   "300; the a = 120 walk falls at step 161: it needs >= 162 to show the fall)")
+    p.add_argument("--keep-bags", metavar="DIR", default=None,
+                   help="keep the recorded bags in DIR (default: a temporary folder, deleted)")
+    p.add_argument("--domain-id", type=_domain_id, default=None,
+                   help="ROS_DOMAIN_ID for the runs (default: $ROS_DOMAIN_ID or 0)")
+    p.add_argument("--publish-rate", type=float, default=100.0,
+                   help="joint_states rate of the recorded walks, Hz sim time (default 100)")
+    p.add_argument("--only", default=None, metavar="NAMES", help="comma-separated subset of "
+                   "fig6,fig7,fig8,fig9,fig10,fig11,fig12,cobweb,stick (default all)")
     return parser
 
 
@@ -435,6 +458,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.command == "replay":
         from .replay import cmd_replay
         return cmd_replay(args, table_args)
+    if args.command == "figures":
+        from .figures import cmd_figures
+        return cmd_figures(args)
     if args.command == "info":
         from .bag_info import cmd_info
         return cmd_info(args.bag, args.json)
