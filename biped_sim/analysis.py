@@ -660,7 +660,7 @@ def plot(a: Analysis, out_dir: str) -> list[str]:
     x01 = a.theory.get("x01")
     files = []
 
-    fig = Figure(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4), layout="tight")
     ax = fig.add_subplot()
     ax.plot(np.arange(x.size), x, ".-", ms=3, lw=0.6, label="x_k from the bag")
     if x01 is not None:
@@ -679,7 +679,7 @@ def plot(a: Analysis, out_dir: str) -> list[str]:
     pad = max(0.1 * (hi - lo), 1e-4)
     grid = np.linspace(lo - pad, hi + pad, 200)
     for name in ("return_map.png", "cobweb.png"):
-        fig = Figure(figsize=(5.5, 5.5))
+        fig = Figure(figsize=(5.5, 5.5), layout="tight")
         ax = fig.add_subplot()
         ax.plot(grid, grid, color="0.5", lw=0.8, label="diagonal")
         ax.plot(grid, [stride_map(v, a.params) for v in grid], color="C2", lw=0.8,
