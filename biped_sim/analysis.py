@@ -46,7 +46,9 @@ Period detection: :func:`biped_sim.bifurcation.detect_period` on the last ``PERI
 values of ``x``: the smallest ``p`` whose residuals ``|x_{k+p} - x_k|`` are all
 ``<= PERIOD_TOL max(1, max|x|)`` ("settled"), or shrink geometrically in every phase
 (log-linear fit, correlation < -0.999: "converging", e.g. the slow alternating approach at
-``lambda01 = -0.977`` that would otherwise read as period 2); else ``aperiodic``.
+``lambda01 = -0.977`` that would otherwise read as period 2); a tail whose distance to the
+fitted fixed point shrinks geometrically (correlation of log|x_k - x*| with k < -0.99) with a
+fitted ``|multiplier| < 1`` is period 1 "converging" first; else ``aperiodic``.
 """
 from __future__ import annotations
 
@@ -313,8 +315,27 @@ def estimate_fixed_point(x, min_pairs: int = 8) -> dict[str, Any]:
     return out
 
 
-def period_of(x, tail: int = PERIOD_TAIL, tol: float = PERIOD_TOL) -> dict[str, Any]:
-    """Period of the tail of ``x``: see the module docstring."""
+def _converging_to(pts: np.ndarray, x_star: float) -> bool:
+    """``|x_k - x*|`` shrinks geometrically over ``pts`` (log-linear fit, correlation < -0.99)."""
+    e = np.abs(pts - x_star)
+    if pts.size < 6 or not np.all(e > 0.0) or e[-1] >= e[0]:
+        return False
+    j = np.arange(e.size, dtype=float)
+    le = np.log(e)
+    if np.std(le) == 0.0:
+        return False
+    return float(np.corrcoef(j, le)[0, 1]) < -0.99
+
+
+def period_of(x, tail: int = PERIOD_TAIL, tol: float = PERIOD_TOL,
+              fit: Optional[dict] = None) -> dict[str, Any]:
+    """Period of the tail of ``x``: see the module docstring.
+
+    With ``fit`` (:func:`estimate_fixed_point`), a tail whose distance to the fitted fixed point
+    shrinks geometrically with ``|multiplier| < 1`` is period 1 "converging" before
+    :func:`~biped_sim.bifurcation.detect_period` is asked (whose phase-wise test can read a
+    short alternating approach as a converging 2-cycle).
+    """
     from .bifurcation import detect_period
     pts = np.asarray(x, dtype=float)[-tail:]
     out: dict[str, Any] = dict(period="aperiodic", status="aperiodic", tail=int(pts.size),
@@ -323,6 +344,9 @@ def period_of(x, tail: int = PERIOD_TAIL, tol: float = PERIOD_TOL) -> dict[str, 
         out.update(period="unknown", status="too few steps")
         return out
     p = detect_period(pts, tol)
+    if p != 1 and fit and fit.get("multiplier") is not None and abs(fit["multiplier"]) < 1.0 \
+            and _converging_to(pts, fit["fixed_point"]):
+        p = 1
     if p is None:
         return out
     r = np.abs(pts[p:] - pts[:-p])
@@ -564,7 +588,7 @@ def analyze(path_or_bag) -> Analysis:
     from .theory import theory
     th = theory(params).to_json()
     fit = estimate_fixed_point(x)
-    per = period_of(x)
+    per = period_of(x, fit=fit)
     settings = {k: other[k] for k in (s["name"] for s in P.specs(P.RunSettings)) if k in other}
     return Analysis(
         path=bag.path, params=params, settings=settings, x=x, y=np.array(ys),

@@ -230,8 +230,9 @@ def test_fixed_point_and_multiplier_match_theory(request, name, lam_tol):
         f"{name}: {err:.3g} is more than 50 standard errors ({fit['stderr_multiplier']:.3g})"
 
 
-def test_period_one_converging_at_a117_not_mistaken_for_period_two(lin117):
-    per = lin117["result"].period
+@pytest.mark.parametrize("name", ["lin117", "nonlin"])
+def test_period_one_converging_at_a117_not_mistaken_for_period_two(request, name):
+    per = _case(request, name)["result"].period
     assert (per["period"], per["status"]) == (1, "converging"), per
 
 
