@@ -62,6 +62,7 @@ class ControllerNode(Node):
         self.impulse_cmd.header.frame_id = "trailing_leg"
         self.expect_step_start = True
         self.steps_commanded = 0
+        self.published = {C.HIP_TORQUE_CMD: 0, C.HEEL_IMPULSE_CMD: 0, C.DIAGNOSTICS: 0}
         self.impulses_commanded = 0
         self.strike_ns = None
         self.finished = False
@@ -104,6 +105,7 @@ class ControllerNode(Node):
         self.torque_cmd.effort = [u * self.units.torque]
         self.torque_pub.publish(self.torque_cmd)
         self.steps_commanded += 1
+        self.published[C.HIP_TORQUE_CMD] += 1
 
     def heel_strike_callback(self, msg: JointState) -> None:
         theta_dot_minus = float(msg.velocity[0]) * self.units.time
@@ -112,6 +114,7 @@ class ControllerNode(Node):
         self.impulse_cmd.vector.x = p * self.units.impulse
         self.impulse_pub.publish(self.impulse_cmd)
         self.impulses_commanded += 1
+        self.published[C.HEEL_IMPULSE_CMD] += 1
         self.strike_ns = R.stamp_ns(msg.header.stamp)
         self.expect_step_start = True
 
@@ -128,6 +131,7 @@ class ControllerNode(Node):
                                        message=reason, hardware_id="biped_walker",
                                        values=[KeyValue(key="stamp_ns", value=str(ns))])]
         self.diag_pub.publish(arr)
+        self.published[C.DIAGNOSTICS] += 1
 
     # -- ending ------------------------------------------------------------------------
     def stop(self, why: str) -> None:

@@ -56,11 +56,14 @@ class RecorderNode(Node):
                                       for k, v in parameters.items()})
         self.channels: dict[str, int] = {}
         self.counts: dict[str, int] = {t.name: 0 for t in C.topics()}
+        # Two phases, so nothing the controller publishes is missed over DDS: the controller's
+        # topics first; the simulator's once the controller's publishers are matched. The
+        # simulator waits for this node on its own topics (its ``wait_for``) before step 0.
         self.subs = []
-        for t in C.topics():
-            self.subs.append((t.name, self.create_subscription(
-                R.msg_class(t.type), t.name, _never_called, R.qos(t.name, depth=RECORD_DEPTH),
-                raw=True)))
+        first = [t for t in C.topics() if t.publisher == C.CONTROLLER_NODE]
+        self._later = [t for t in C.topics() if t.publisher != C.CONTROLLER_NODE]
+        for t in first:
+            self._subscribe(t)
         self._last_drain = 0.0
         self.final: Optional[dict[str, str]] = None
         self.final_at: Optional[float] = None
@@ -71,10 +74,20 @@ class RecorderNode(Node):
         self.finished = False
         self.succeeded = True
         self.steps_recorded = 0
+        self.expected_extra: dict[str, int] = {}   # other publishers' counts (in-process runs)
         self.sim_s = 0.0
+
+    def _subscribe(self, t) -> None:
+        self.subs.append((t.name, self.create_subscription(
+            R.msg_class(t.type), t.name, _never_called, R.qos(t.name, depth=RECORD_DEPTH),
+            raw=True)))
 
     def drain(self, min_interval: float = 0.0) -> int:
         """Take and record every waiting message; returns how many (0 if called too soon)."""
+        if self._later and all(sub.get_publisher_count() > 0 for _, sub in self.subs):
+            for t in self._later:
+                self._subscribe(t)
+            self._later = []
         now = time.monotonic()
         if self.closed or now - self._last_drain < min_interval:
             return 0
@@ -134,6 +147,8 @@ class RecorderNode(Node):
 
     def caught_up(self) -> bool:
         pub = self.published_counts()
+        for topic, n in self.expected_extra.items():
+            pub[topic] = pub.get(topic, 0) + n
         return bool(pub) and all(self.counts.get(t, 0) >= n for t, n in pub.items())
 
     def simulator_gone(self) -> bool:

@@ -205,7 +205,7 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
     ctx = R.init_context([], domain_id)
     nodes = []
     recorder = None
-    sim = None
+    sim = ctl = None
     try:
         per_node = node_parameters(params, settings)
         sim_over = _overrides(per_node[C.SIMULATOR_NODE])
@@ -221,11 +221,23 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
         for n in nodes:
             ex.add_node(n)
 
+        answered = {"deadline": None}
+
         def done() -> bool:
             bar.update(sim.k)
+            if not sim.finished:
+                if recorder is not None:
+                    recorder.drain(0.01)
+                return False
+            # the controller answers every step start, the last one too: let it, then record it
+            if answered["deadline"] is None:
+                answered["deadline"] = time.monotonic() + 2.0
+            if ctl.steps_commanded < sim.k + 1 and time.monotonic() < answered["deadline"]:
+                return False
             if recorder is None:
-                return sim.finished
-            return recorder.poll() if sim.finished else (recorder.drain(0.01) and False)
+                return True
+            recorder.expected_extra = dict(ctl.published)
+            return recorder.poll()
         R.spin_until(ex, done, stop, poll=0.1)
         if stop:
             report.signal = stop.signal
@@ -239,6 +251,9 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
                            "final status")
         if sim is not None:
             _finish_report(report, sim.outcome, recorder, sim.t_n * sim.units.time)
+            if ctl is not None:
+                for topic, n in ctl.published.items():
+                    report.published[topic] = report.published.get(topic, 0) + n
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -215,13 +215,15 @@ class SimulatorNode(Node):
     def _begin_step(self) -> None:
         """Publish the step-start state A_k and wait for the torque command."""
         self._take_update()
-        if self.k >= self.settings.steps:
-            self.finish(OK, "done", f"walked {self.k} steps")
-            return
         ns = self.units.stamp_ns(self.t_n)
         self._pub_clock(ns)
         self._joint_state(C.JOINT_STATES, ns, self.state, None)
         self._markers(ns, self.state)
+        if self.k >= self.settings.steps:
+            # the state after the last impact is published too (x_N of the stride map); the
+            # controller's answer to it arrives after the end and is not used
+            self.finish(OK, "done", f"walked {self.k} steps")
+            return
         self._await("torque", ns)
 
     def _await(self, phase: str, ns: int) -> None:
@@ -230,6 +232,8 @@ class SimulatorNode(Node):
         self.deadline = time.monotonic() + self.settings.command_timeout
 
     def torque_callback(self, msg: JointState) -> None:
+        if self.finished:
+            return
         if self.phase != "torque" or R.stamp_ns(msg.header.stamp) != self.awaited_ns:
             self.get_logger().warn(f"ignored a hip torque command stamped "
                                    f"{R.stamp_ns(msg.header.stamp)} ns (phase {self.phase})")
@@ -310,6 +314,8 @@ class SimulatorNode(Node):
         self._await("impulse", ns)
 
     def impulse_callback(self, msg: Vector3Stamped) -> None:
+        if self.finished:
+            return
         if self.phase != "impulse" or R.stamp_ns(msg.header.stamp) != self.awaited_ns:
             self.get_logger().warn(f"ignored a heel impulse command stamped "
                                    f"{R.stamp_ns(msg.header.stamp)} ns (phase {self.phase})")
