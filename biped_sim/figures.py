@@ -13,17 +13,18 @@ No rclpy at import: :func:`read_walk` imports the message classes and
 
 Figures (file names under ``out``):
 
-========== =================================================================================
-fig6.png    period-1 phase plane, linear plant, a = 117 (the paper's Fig 6)
-fig7.png    period-1 time series: theta, gamma, their rates, u_k and p_k (Fig 7)
-fig8.png    bifurcation diagram over a in (0, 300) at c = -5.5, infeasible spans marked (Fig 8)
-fig9.png    a = 120 (the paper's period-2 case, falls) beside a walkable period-2 gait (Fig 9)
-fig10.png   their time series (Fig 10)
-fig11.png   cubic plant (25) limit cycle at a = 117, linear gait overlaid (Fig 11)
-fig12.png   its time series (Fig 12)
-cobweb.png  return map x_k -> x_{k+1} with cobwebs of the recorded walks
-stick.png   stick-figure strip of the period-1 gait (legs from :mod:`biped_sim.kinematics`)
-========== =================================================================================
+============== =============================================================================
+fig6.png        period-1 phase plane, linear plant, a = 117 (the paper's Fig 6)
+fig7.png        period-1 time series: theta, gamma, their rates, u_k and p_k (Fig 7)
+fig8.png        bifurcation diagram over a in (0, 300) at c = -5.5, infeasible spans (Fig 8)
+fig9.png        a = 120 (the paper's period-2 case, falls) beside a period-2 gait that passes
+                midstance, a = 119.75 (Fig 9)
+fig10.png       their time series (Fig 10)
+fig11.png       cubic plant (25) limit cycle at a = 117, linear gait overlaid (Fig 11)
+fig12.png       its time series (Fig 12)
+fig_cobweb.png  return map x_k -> x_{k+1} with cobwebs of the recorded walks
+fig_stick.png   stick-figure strip of the period-1 gait (legs from :mod:`biped_sim.kinematics`)
+============== =============================================================================
 """
 from __future__ import annotations
 
@@ -59,9 +60,9 @@ FIGURES = {
               "cubic plant (25) limit cycle at a = 117: phase plane"),
     "fig12": ("fig12.png", ("cubic_a117", "period1_a117"),
               "cubic plant (25) limit cycle at a = 117: time series"),
-    "cobweb": ("cobweb.png", ("period1_a117", "a120", "period2_a119_75"),
+    "cobweb": ("fig_cobweb.png", ("period1_a117", "a120", "period2_a119_75"),
                "return map x_k -> x_{k+1}: stride map (13) and the recorded walks"),
-    "stick": ("stick.png", ("period1_a117",), "stick-figure strip of the period-1 gait"),
+    "stick": ("fig_stick.png", ("period1_a117",), "stick-figure strip of the period-1 gait"),
 }
 
 
@@ -527,7 +528,9 @@ def fig9(walks: dict, out: str, n_show: int = 6) -> None:
     x03, x04 = period2_points(wf.params)
     a1x.set_title(f"a = {wf.params.impulse_gain_a:g} (the paper's period-2 case): "
                   f"{_steps_text(wf, ks)}, {wf.outcome}\n(22) gives x03 = {x03:.5f} > -beta/2: "
-                  "that step of the paper's gait cannot be walked", fontsize=8.5)
+                  "that step of the paper's gait cannot be walked\nthe walk from "
+                  f"x0 = {wf.params.x0:g}: the slow step's stance leg nearly stops at midstance",
+                  fontsize=8.5)
     ks2 = _last_steps(w2, 4)
     _phase_plane(a2x, w2, ks2, parity=True)
     _guard_lines(a2x, b)
@@ -537,8 +540,8 @@ def fig9(walks: dict, out: str, n_show: int = 6) -> None:
     gmax = max(float(w2.segment(k)[1][:, 2].max()) for k in ks2) if ks2 else math.nan
     a2x.set_title(f"a = {w2.params.impulse_gain_a:g}: a period-2 gait that passes midstance, "
                   f"{_steps_text(w2, ks2)}, {w2.outcome}\n(22): x03 = {y03:.5f}, "
-                  f"x04 = {y04:.5f}, both < -beta/2; but on the slow step the swing leg "
-                  f"reaches gamma = {gmax:.2f} rad", fontsize=8.5)
+                  f"x04 = {y04:.5f}, both < -beta/2\nbut on the slow step the exact law swings "
+                  f"the swing leg out to gamma = {gmax:.2f} rad", fontsize=8.5)
     _xk_panel(b1, wf, f"a = {wf.params.impulse_gain_a:g} from x0 = {wf.params.x0:g}: x_k "
               "wanders near the infeasible period-2 orbit")
     _xk_panel(b2, w2, f"a = {w2.params.impulse_gain_a:g} from x0 = x04: x_k alternates "
@@ -546,7 +549,8 @@ def fig9(walks: dict, out: str, n_show: int = 6) -> None:
     b1.set_ylim(min(wf.x.min(), x04) - 0.002, -0.19)
     fig.suptitle("Fig 9 (ours): period-2 gaits, phase planes from bags (linear plant (7), exact "
                  f"law, c = {wf.params.impulse_offset_c:g}, beta = {b:g} rad). Period-2 passes "
-                 f"midstance only for {a1_of(wf.params):.4f} < a < {feasible_a_range(wf.params)[1]:.4f}",
+                 f"midstance only for {a1_of(wf.params):.4f} < a < "
+                 f"{feasible_a_range(wf.params)[1]:.4f}",
                  fontsize=10)
     fig.savefig(out, dpi=130)
 
@@ -625,14 +629,19 @@ def cobweb(walks: dict, out: str) -> None:
         ax.plot(xx, xx, "-", color="0.5", lw=0.8, label="x_{k+1} = x_k")
         ax.axvspan(-b / 2, hi, color="tab:red", alpha=0.1, lw=0,
                    label="x >= -beta/2: cannot pass midstance")
+        from matplotlib.collections import LineCollection
         n = min(xk.size, 400)
         seq = xk[:n]
-        cx, cy = [seq[0]], [seq[0]]
-        for j in range(n - 1):
-            cx += [seq[j], seq[j + 1]]
-            cy += [seq[j + 1], seq[j + 1]]
-        ax.plot(cx, cy, "-", color="tab:orange", lw=0.7, alpha=0.9,
-                label=f"cobweb of the {'first ' if n < xk.size else ''}{n} recorded steps")
+        segs = []
+        for j in range(n - 1):      # vertical to the map, horizontal to the diagonal
+            segs.append([(seq[j], seq[j]), (seq[j], seq[j + 1])])
+            segs.append([(seq[j], seq[j + 1]), (seq[j + 1], seq[j + 1])])
+        lc = LineCollection(segs, cmap="viridis", lw=0.6,
+                            label=f"cobweb of the {'first ' if n < xk.size else ''}{n} recorded "
+                            "steps (colour: step k)")
+        lc.set_array(np.repeat(np.arange(n - 1), 2))
+        ax.add_collection(lc)
+        fig.colorbar(lc, ax=ax, shrink=0.7, pad=0.01, label="step k")
         ax.plot(xk[:-1], xk[1:], "k.", ms=3, label="bag: (x_k, x_{k+1}) on every step")
         if w.state == "fell":
             ax.plot([xk[-1]], [xk[-1]], "rx", ms=10, mew=2, label=f"falls at step {w.fall_step}")
@@ -641,7 +650,7 @@ def cobweb(walks: dict, out: str) -> None:
         ax.set_aspect("equal")
         ax.set_xlabel("x_k [rad/t_n]")
         ax.set_ylabel("x_{k+1}")
-        ax.legend(fontsize=6.5, loc="upper left")
+        ax.legend(fontsize=6.5, loc="lower left")
         ax.set_title(f"a = {p.impulse_gain_a:g}, x0 = {p.x0:.5g}: {w.outcome}", fontsize=9)
     fig.suptitle("Return map from the bags (linear plant, exact law, c = -5.5, beta = 0.4 rad): "
                  "every recorded (x_k, x_{k+1}) lies on (13)", fontsize=10)
