@@ -25,6 +25,9 @@ setup(
     entry_points={
         "console_scripts": [
             "biped-walk = biped_sim.cli:entry",
+            "biped-sim = biped_sim.simulator_node:main",
+            "biped-controller = biped_controller.controller_node:main",
+            "biped-record = biped_sim.recorder_node:main",
         ],
     },
 )

@@ -196,3 +196,61 @@ class RecorderNode(Node):
             run["recorder_note"] = note
         self.writer.add_metadata("biped_walker/run", run)
         self.writer.close()
+
+
+def main(args=None) -> int:
+    """Console script ``biped-record --bag PATH.mcap [--params-file YAML] [--ros-args ...]``.
+
+    Records the contract's topics until the simulator's final status (or the simulator
+    disappears, or SIGINT/SIGTERM), then finalizes the bag. ``--params-file`` (the one given
+    to the nodes) is stored as the bag's ``biped_walker/parameters`` record.
+    """
+    import argparse
+    import os
+    import sys
+    argv = list(sys.argv if args is None else args)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+    ours = argv[1:len(argv) - len(ros_args)]
+    parser = argparse.ArgumentParser(prog="biped-record", description=main.__doc__.splitlines()[0])
+    parser.add_argument("--bag", required=True, help="output .mcap file")
+    parser.add_argument("--params-file", help="the nodes' ros__parameters file, stored in the bag")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    opts = parser.parse_args(ours)
+    from .bag import BagError
+    from .run import RunError, check_bag_path, read_params_file, split_values
+    try:
+        path = check_bag_path(opts.bag)
+        parameters = None
+        if opts.params_file:
+            prm, settings = split_values(read_params_file(opts.params_file))
+            parameters = dict(prm.as_dict(), **settings.as_dict())
+    except (RunError, ValueError) as exc:
+        sys.stderr.write(f"biped-record: error: {exc}\n")
+        return 2
+    stop = R.StopFlag().install()
+    domain = os.environ.get("ROS_DOMAIN_ID")
+    ctx = R.init_context(["biped-record"] + ros_args, int(domain) if domain and domain.isdigit() else None)
+    node = None
+    try:
+        try:
+            node = RecorderNode(path, context=ctx, parameters=parameters, compression=opts.compression)
+        except BagError as exc:
+            sys.stderr.write(f"biped-record: error: {exc}\n")
+            return 2
+        node.get_logger().info(f"recording to {path}")
+        while not node.poll() and not stop:
+            time.sleep(0.005)
+        if stop:
+            node.close(f"stopped by {stop.signal}")
+            return 130 if stop.signal == "SIGINT" else 143
+        return 0
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        import rclpy
+        rclpy.try_shutdown(context=ctx)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from typing import Any, Optional
 
 import numpy as np
@@ -44,6 +45,7 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 WALKER_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
 RUN_FIELDS = tuple(s["name"] for s in P.specs(P.RunSettings))
 FOOTPRINTS = 8
+_NO_EFFORT = array("d")
 
 OK, WARN, ERROR = 0, 1, 2          # DiagnosticStatus levels (bytes on the wire)
 
@@ -151,6 +153,10 @@ class SimulatorNode(Node):
         for m in self.markers:
             m.header.frame_id = "world"
             m.frame_locked = False
+        m_ground.points = [Point(), Point()]
+        m_legs.points = [Point(), Point(), Point(), Point()]
+        self._colored_step = -1
+        self.marker_array = MarkerArray(markers=self.markers)
 
     def _pub(self, topic: str, msg) -> None:
         self.pubs[topic].publish(msg)
@@ -163,28 +169,34 @@ class SimulatorNode(Node):
     def _joint_state(self, topic: str, ns: int, state, torque_nm: Optional[float]) -> None:
         js = self.js
         R.set_stamp(js.header.stamp, ns)
-        js.position, js.velocity = self.units.state_si(state)
-        js.effort = [] if torque_nm is None else [0.0, torque_nm]
+        pos, vel = self.units.state_si(state)
+        # array.array: the generated setters take it as is (a list is checked element-wise)
+        js.position, js.velocity = array("d", pos), array("d", vel)
+        js.effort = _NO_EFFORT if torque_nm is None else array("d", (0.0, torque_nm))
         self._pub(topic, js)
 
     def _markers(self, ns: int, state) -> None:
+        """The walker in the world frame (kinematics.py); messages reused, mutated in place."""
         l = self.params.leg_length
         th, ga = float(state[0]), float(state[2])
         hx, hz = kinematics.hip(th, self.foot_x, l)
         sx, sz = kinematics.swing_foot(th, ga, self.foot_x, l)
         ground, legs, hip, feet = self.markers
-        stamp = Time()
-        R.set_stamp(stamp, ns)
         for m in self.markers:
-            m.header.stamp = stamp
-        ground.points = [Point(x=hx - 3.0), Point(x=hx + 3.0)]
-        legs.points = [Point(x=self.foot_x), Point(x=hx, z=hz), Point(x=hx, z=hz), Point(x=sx, z=sz)]
-        stance_color = self.leg_colors[self.k % 2]
-        swing_color = self.leg_colors[(self.k + 1) % 2]
-        legs.colors = [stance_color, stance_color, swing_color, swing_color]
+            R.set_stamp(m.header.stamp, ns)
+        g0, g1 = ground.points
+        g0.x, g1.x = hx - 3.0, hx + 3.0
+        p0, p1, p2, p3 = legs.points
+        p0.x = self.foot_x
+        p1.x, p1.z, p2.x, p2.z = hx, hz, hx, hz
+        p3.x, p3.z = sx, sz
+        if self._colored_step != self.k:
+            stance, swing = self.leg_colors[self.k % 2], self.leg_colors[(self.k + 1) % 2]
+            legs.colors = [stance, stance, swing, swing]
+            feet.points = [Point(x=x, z=0.005) for x in self.footprints[-FOOTPRINTS:]]
+            self._colored_step = self.k
         hip.pose.position.x, hip.pose.position.z = hx, hz
-        feet.points = [Point(x=x, z=0.005) for x in self.footprints[-FOOTPRINTS:]]
-        self._pub(C.MARKERS, MarkerArray(markers=self.markers))
+        self._pub(C.MARKERS, self.marker_array)
 
     def publish_status(self, level: int, state: str, message: str,
                        extra: Optional[dict[str, Any]] = None) -> None:
@@ -277,7 +289,8 @@ class SimulatorNode(Node):
             states = integrator.sample(self.pid, self.state, u,
                                        np.array([e[0] for e in events]),
                                        step=self.settings.integrator_step)
-        self.queue = [(e[0], e[1], states[i], e[2], torque_nm) for i, e in enumerate(events)]
+        rows = states.tolist() if events else []
+        self.queue = [(e[0], e[1], rows[i], e[2], torque_nm) for i, e in enumerate(events)]
         self.queue.reverse()   # pop() from the end
         self.phase = "pacing"
         if self.settings.real_time_factor > 0.0:

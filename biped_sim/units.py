@@ -50,8 +50,8 @@ class Units:
 
     def state_si(self, state) -> tuple[list[float], list[float]]:
         """``(theta, theta_dot, gamma, gamma_dot)`` -> positions [rad] and velocities [rad/s]."""
-        s = np.asarray(state, dtype=float)
-        return [float(s[0]), float(s[2])], [float(s[1]) / self.time, float(s[3]) / self.time]
+        th, thd, ga, gad = (float(v) for v in state)
+        return [th, ga], [thd / self.time, gad / self.time]
 
     # -- wire (SI) -> model -------------------------------------------------------------
     def state_model(self, position, velocity) -> np.ndarray:

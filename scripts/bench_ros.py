@@ -1,0 +1,313 @@
+#!/usr/bin/env python3
+"""Benchmark of the ROS 2 walk against its parts, measured side by side in one run.
+
+- reference: the core's reference walker (biped_sim.hybrid.walk), no middleware;
+- floor: the middleware alone: two nodes exchanging the same request/reply pairs and
+  publishing the same number of messages of the same types and QoS per step, with prebuilt
+  messages and no simulation (the floor controller deserializes every joint state, as the
+  real one does);
+- ROS walk: SimulatorNode + ControllerNode in one process (EventsExecutor), without and
+  with the recorder writing a bag; and ``--processes`` (startup excluded: timed from the
+  first to the last step summary in the bag);
+- real-time factor at the default publish rate; memory over a long run.
+
+Target (issue 3): ROS walk <= 1.25 x (reference + floor) for the same steps, in one process;
+real-time factor >= 100 at the default publish rate; memory flat over 100,000 steps.
+
+    .venv/bin/python scripts/bench_ros.py [--steps 2000] [--memory-steps 100000]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from biped_sim import contract as C  # noqa: E402
+
+C.setup_environment()
+
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+from biped_sim import bag as B  # noqa: E402
+from biped_sim import hybrid  # noqa: E402
+from biped_sim import ros_common as R  # noqa: E402
+from biped_sim.params import RunSettings, WalkerParams  # noqa: E402
+from biped_sim.recorder_node import RecorderNode  # noqa: E402
+from biped_sim.run import node_parameters, run, _overrides  # noqa: E402
+from biped_sim.simulator_node import SimulatorNode  # noqa: E402
+from biped_controller import laws  # noqa: E402
+from biped_controller.controller_node import ControllerNode  # noqa: E402
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import Vector3Stamped  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+DOMAIN = 110
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+class FloorSim(Node):
+    """Publishes per step what the simulator publishes, answers nothing, computes nothing."""
+
+    def __init__(self, ctx, counts: dict[str, int], steps: int, template_markers: MarkerArray):
+        super().__init__("floor_sim", context=ctx)
+        self.pubs = {t: self.create_publisher(R.msg_class(C.topic(t).type), t, R.qos(t))
+                     for t in (C.JOINT_STATES, C.CLOCK, C.HEEL_STRIKE, C.STEP_SUMMARY, C.MARKERS,
+                               C.DIAGNOSTICS)}
+        self.create_subscription(JointState, C.HIP_TORQUE_CMD, self.torque_callback,
+                                 R.qos(C.HIP_TORQUE_CMD))
+        self.create_subscription(Vector3Stamped, C.HEEL_IMPULSE_CMD, self.impulse_callback,
+                                 R.qos(C.HEEL_IMPULSE_CMD))
+        self.steps = steps
+        self.k = 0
+        # per-step message budget (the swing samples; step starts and strikes are separate)
+        self.samples = (counts[C.JOINT_STATES] - (steps + 1)) / steps
+        self.markers_per = (counts[C.MARKERS] - (steps + 1)) / steps
+        self.sent_samples = 0
+        self.sent_markers = 0
+        self.js_start = JointState(name=["stance_leg", "swing_leg"], position=[0.2, -0.2],
+                                   velocity=[-0.6, -0.6])
+        self.js = JointState(name=["stance_leg", "swing_leg"], position=[0.1, 0.0],
+                             velocity=[-0.6, 0.3], effort=[0.0, 0.5])
+        self.clock = Clock()
+        self.markers = template_markers
+        self.summary = Float64MultiArray(data=[0.0] * 9)
+        self.finished = False
+
+    def start(self):
+        self._step_start()
+
+    def _step_start(self):
+        self.js_start.header.stamp.sec = self.k
+        self.pubs[C.CLOCK].publish(self.clock)
+        self.pubs[C.JOINT_STATES].publish(self.js_start)
+        self.pubs[C.MARKERS].publish(self.markers)
+        if self.k >= self.steps:
+            self.pubs[C.DIAGNOSTICS].publish(DiagnosticArray())
+            self.finished = True
+
+    def torque_callback(self, msg):
+        target = round(self.samples * (self.k + 1))
+        while self.sent_samples < target:
+            self.pubs[C.CLOCK].publish(self.clock)
+            self.pubs[C.JOINT_STATES].publish(self.js)
+            self.sent_samples += 1
+        target = round(self.markers_per * (self.k + 1))
+        while self.sent_markers < target:
+            self.pubs[C.MARKERS].publish(self.markers)
+            self.sent_markers += 1
+        self.pubs[C.CLOCK].publish(self.clock)
+        self.pubs[C.HEEL_STRIKE].publish(self.js)
+
+    def impulse_callback(self, msg):
+        self.pubs[C.STEP_SUMMARY].publish(self.summary)
+        self.k += 1
+        self._step_start()
+
+
+class FloorController(Node):
+    """Answers step starts and strikes with prebuilt commands (deserializing as the real one)."""
+
+    def __init__(self, ctx):
+        from rclpy.parameter import Parameter
+        # use_sim_time as the real controller: its TimeSource takes every /clock message
+        super().__init__("floor_controller", context=ctx,
+                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.tp = self.create_publisher(JointState, C.HIP_TORQUE_CMD, R.qos(C.HIP_TORQUE_CMD))
+        self.ip = self.create_publisher(Vector3Stamped, C.HEEL_IMPULSE_CMD, R.qos(C.HEEL_IMPULSE_CMD))
+        self.create_subscription(JointState, C.JOINT_STATES, self.js_callback, R.qos(C.JOINT_STATES))
+        self.create_subscription(JointState, C.HEEL_STRIKE, self.strike_callback, R.qos(C.HEEL_STRIKE))
+        self.torque = JointState(name=["hip"], effort=[1.0])
+        self.impulse = Vector3Stamped()
+
+    def js_callback(self, msg):
+        if len(msg.effort) == 0:
+            self.torque.header.stamp = msg.header.stamp
+            self.tp.publish(self.torque)
+
+    def strike_callback(self, msg):
+        self.impulse.header.stamp = msg.header.stamp
+        self.ip.publish(self.impulse)
+
+
+def time_ros_walk(params, settings, bag_path=None, domain=DOMAIN):
+    ctx = R.init_context([], domain)
+    per = node_parameters(params, settings)
+    try:
+        over = _overrides(per[C.SIMULATOR_NODE])
+        rec = None
+        if bag_path:
+            rec = RecorderNode(bag_path, context=ctx)
+            from rclpy.parameter import Parameter
+            over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
+        sim = SimulatorNode(context=ctx, parameter_overrides=over)
+        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[C.CONTROLLER_NODE]))
+        ex = R.make_executor(ctx)
+        ex.add_node(sim)
+        ex.add_node(ctl)
+        # startup (discovery) excluded: wait until the simulator starts walking
+        R.spin_until(ex, lambda: sim.phase != "waiting", poll=0.01,
+                     tick=(rec.drain if rec else None))
+        t0 = time.perf_counter()
+        if rec:
+            R.spin_until(ex, lambda: sim.finished and rec.poll(), poll=0.05,
+                         tick=lambda: rec.drain(0.01))
+        else:
+            R.spin_until(ex, lambda: sim.finished, poll=0.05)
+        wall = time.perf_counter() - t0
+        counts = dict(sim.published)
+        sim_s = sim.t_n * sim.units.time
+        if rec:
+            rec.close()
+        markers = MarkerArray(markers=sim.markers)
+        for n in (sim, ctl) + ((rec,) if rec else ()):
+            n.destroy_node()
+        return wall, counts, sim_s, markers
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def time_floor(counts, steps, markers, bag_path=None, domain=DOMAIN + 1):
+    ctx = R.init_context([], domain)
+    try:
+        fs = FloorSim(ctx, counts, steps, markers)
+        fc = FloorController(ctx)
+        rec = RecorderNode(bag_path, context=ctx) if bag_path else None
+        ex = R.make_executor(ctx)
+        ex.add_node(fs)
+        ex.add_node(fc)
+
+        def ready():
+            if rec:
+                rec.drain()
+            return all(p.get_subscription_count() >= (1 if t in (C.JOINT_STATES, C.HEEL_STRIKE) else 0)
+                       + (1 if rec else 0) for t, p in fs.pubs.items())
+        R.spin_until(ex, ready, poll=0.01)
+        t0 = time.perf_counter()
+        fs.start()
+        R.spin_until(ex, lambda: fs.finished, poll=0.05, tick=(lambda: rec.drain(0.01)) if rec else None)
+        if rec:
+            while rec.drain():
+                pass
+        wall = time.perf_counter() - t0
+        if rec:
+            rec.close()
+        for n in (fs, fc) + ((rec,) if rec else ()):
+            n.destroy_node()
+        return wall
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def time_reference(params, steps):
+    law = laws.torque_law(params.torque_law)
+    hybrid.walk(params, law, laws.impulse, 5)
+    t0 = time.perf_counter()
+    res = hybrid.walk(params, law, laws.impulse, steps)
+    assert res.steps_walked == steps, res.fall_reason
+    return time.perf_counter() - t0
+
+
+def processes_rate(params, settings, tmp):
+    path = os.path.join(tmp, "proc.mcap")
+    t0 = time.perf_counter()
+    rep = run(params, settings, bag=path, processes=True, domain_id=DOMAIN + 2, progress=False,
+              stop=R.StopFlag())
+    total = time.perf_counter() - t0
+    times = [log for topic, _t, log, _p, _d in B.iter_messages(path, ["/step_summary"])]
+    walk = (times[-1] - times[0]) / 1e9 if len(times) > 1 else float("nan")
+    return rep, total, walk, len(times)
+
+
+def memory_run(params, steps, every):
+    """RSS along a long one-process walk (no bag), sampled every ``every`` steps."""
+    settings = RunSettings(steps=steps)
+    ctx = R.init_context([], DOMAIN + 3)
+    per = node_parameters(params, settings)
+    samples = []
+    try:
+        sim = SimulatorNode(context=ctx, parameter_overrides=_overrides(per[C.SIMULATOR_NODE]))
+        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[C.CONTROLLER_NODE]))
+        ex = R.make_executor(ctx)
+        ex.add_node(sim)
+        ex.add_node(ctl)
+        t0 = time.perf_counter()
+
+        def tick():
+            if sim.k >= len(samples) * every:
+                samples.append((sim.k, rss_mb(), time.perf_counter() - t0))
+                sys.stderr.write(f"\r  memory run: step {sim.k}/{steps}, RSS {samples[-1][1]:.1f} MB ")
+        R.spin_until(ex, lambda: sim.finished, poll=0.05, tick=tick)
+        samples.append((sim.k, rss_mb(), time.perf_counter() - t0))
+        sys.stderr.write("\n")
+        for n in (sim, ctl):
+            n.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    return samples
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--process-steps", type=int, default=500)
+    ap.add_argument("--memory-steps", type=int, default=100_000)
+    ap.add_argument("--plant", default="linear")
+    args = ap.parse_args()
+    params = WalkerParams(torque_law="exact", plant=args.plant)
+    settings = RunSettings(steps=args.steps)
+    n = args.steps
+    print(f"biped_walker ROS benchmark: {n} steps, plant {params.plant}, law exact, "
+          f"publish_rate {settings.publish_rate:g} Hz, marker_rate {settings.marker_rate:g} Hz, "
+          f"{os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory() as tmp:
+        time_ros_walk(params, RunSettings(steps=20))                  # warm-up (JIT, imports)
+        ref = time_reference(params, n)
+        walk, counts, sim_s, markers = time_ros_walk(params, settings)
+        floor = time_floor(counts, n, markers)
+        walk_bag, _, _, _ = time_ros_walk(params, settings, os.path.join(tmp, "w.mcap"), DOMAIN + 4)
+        floor_bag = time_floor(counts, n, markers, os.path.join(tmp, "f.mcap"), DOMAIN + 5)
+        msgs = sum(counts.values())
+        print(f"messages per step: {msgs / n:.1f} ({', '.join(f'{t} {c}' for t, c in counts.items())})")
+        print(f"{'':32} {'wall s':>8} {'steps/s':>10}")
+        for name, t in (("reference walker (no ROS)", ref), ("middleware floor", floor),
+                        ("ROS walk, one process", walk), ("floor + recorder", floor_bag),
+                        ("ROS walk + recorder", walk_bag)):
+            print(f"  {name:30} {t:8.3f} {n / t:10,.0f}")
+        r1 = walk / (ref + floor)
+        r2 = walk_bag / (ref + floor_bag)
+        print(f"ratio ROS walk / (reference + floor)            = {r1:.3f}  (target <= 1.25)")
+        print(f"ratio ROS walk+rec / (reference + floor+rec)    = {r2:.3f}")
+        print(f"real-time factor, one process, no bag           = {sim_s / walk:,.0f}  (target >= 100)")
+        print(f"real-time factor, one process, recording        = {sim_s / walk_bag:,.0f}")
+        rep, total, pwalk, nsum = processes_rate(params, RunSettings(steps=args.process_steps), tmp)
+        print(f"--processes, {args.process_steps} steps: {rep.state}, total {total:.2f} s (startup "
+              f"and shutdown included), walk {pwalk:.3f} s = {(nsum - 1) / pwalk:,.0f} steps/s, "
+              f"real-time factor {rep.sim_s / pwalk:,.0f} (walk only)")
+    if args.memory_steps:
+        every = max(args.memory_steps // 10, 1)
+        samples = memory_run(params, args.memory_steps, every)
+        print(f"memory over {args.memory_steps} steps (one process, no bag): "
+              + ", ".join(f"{k}: {m:.1f} MB" for k, m, _ in samples))
+        first = [m for k, m, _ in samples if k >= every]
+        growth = first[-1] - first[0] if len(first) > 1 else 0.0
+        print(f"RSS growth from step {every} to {samples[-1][0]}: {growth:+.1f} MB; "
+              f"{samples[-1][0] / samples[-1][2]:,.0f} steps/s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
