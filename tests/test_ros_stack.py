@@ -409,3 +409,31 @@ def test_an_exception_in_the_run_still_finalizes_the_bag(tmp_path, monkeypatch):
     assert not bag.recovered, bag.recovery_note
     assert bag.topics["/step_summary"].count == 4, bag.topics["/step_summary"]
     assert "biped_walker/run" in bag.metadata
+
+
+def test_nodes_as_console_scripts(tmp_path):
+    """ros2 run-style: three processes (recorder, controller, simulator) with --ros-args."""
+    bin_dir = Path(sys.executable).parent
+    cfg = str(ROOT / "msg_configs" / "paper_period1.yaml")
+    path = tmp_path / "sa.mcap"
+    env = _env(39)
+    rec = subprocess.Popen([str(bin_dir / "biped-record"), "--bag", str(path), "--params-file", cfg],
+                           env=env, stderr=subprocess.PIPE, text=True)
+    ctl = subprocess.Popen([str(bin_dir / "biped-controller"), "--ros-args", "--params-file", cfg],
+                           env=env, stderr=subprocess.PIPE, text=True)
+    sim = subprocess.run([str(bin_dir / "biped-sim"), "--ros-args", "--params-file", cfg,
+                          "-p", "steps:=20", "-p", "wait_for:=[biped_recorder]"],
+                         env=env, capture_output=True, text=True, timeout=120)
+    try:
+        assert sim.returncode == 0, sim.stderr
+        assert ctl.wait(timeout=30) == 0, ctl.stderr.read()
+        assert rec.wait(timeout=30) == 0, rec.stderr.read()
+    finally:
+        for p in (rec, ctl):
+            if p.poll() is None:
+                p.kill()
+    bag = _assert_complete_bag(str(path), 20)
+    assert bag.metadata["biped_walker/parameters"]["torque_law"] == "exact"
+    x, *_ = stride_from_bag(str(path), WalkerParams())
+    np.testing.assert_allclose(x, reference(WalkerParams(torque_law="exact"), 20).x, rtol=0,
+                               atol=ROUND_TRIP, err_msg="x_k of the three-process walk")
