@@ -57,6 +57,7 @@ import math
 import os
 import struct
 import sys
+from array import array
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -417,6 +418,27 @@ def _topic_key(name: str) -> str:
     return name.lstrip("/")
 
 
+def _table(ns: array, values: array, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps sorted, values ``(n, width)`` in that order; a repeated stamp keeps its last."""
+    t = np.frombuffer(ns, dtype=np.int64) if len(ns) else np.empty(0, dtype=np.int64)
+    v = (np.frombuffer(values, dtype=float) if len(values) else np.empty(0)).reshape(-1, width)
+    order = np.argsort(t, kind="stable")
+    t, v = t[order], v[order]
+    last = np.append(t[1:] != t[:-1], True) if t.size else np.empty(0, dtype=bool)
+    return t[last], v[last]
+
+
+class _Lookup:
+    """``get(stamp)`` of one value per stamp from :func:`_table` (binary search)."""
+
+    def __init__(self, t: np.ndarray, v: np.ndarray):
+        self.t, self.v = t, v[:, 0]
+
+    def get(self, key: int) -> Optional[float]:
+        i = int(np.searchsorted(self.t, key))
+        return float(self.v[i]) if i < self.t.size and self.t[i] == key else None
+
+
 _NEEDED = (C.JOINT_STATES, C.HEEL_STRIKE, C.HIP_TORQUE_CMD, C.HEEL_IMPULSE_CMD)
 _READ = _NEEDED + (C.STEP_SUMMARY, C.DIAGNOSTICS)
 
@@ -439,11 +461,14 @@ def analyze(path_or_bag) -> Analysis:
     wanted = [name for name in bag.topics if _topic_key(name) in _READ]
     T = params.time_scale
     torque_unit = params.foot_mass * params.gravity * params.leg_length
-    starts: dict[int, tuple] = {}
-    torques: dict[int, float] = {}
-    strikes: dict[int, tuple] = {}
-    impulses: dict[int, float] = {}
-    summaries: list[tuple] = []
+    # per-step scalars in flat typed arrays (8 bytes a value, no Python objects per step)
+    starts_ns, starts_v = array("q"), array("d")
+    torque_ns, torque_v = array("q"), array("d")
+    strike_ns, strike_v = array("q"), array("d")
+    imp_ns, imp_v = array("q"), array("d")
+    summaries = array("d")
+    summary_width: Optional[int] = None
+    summary_skipped = 0
     summary_labels: Optional[list[str]] = None
     final: Optional[dict] = None
     counts = {t: 0 for t in _READ}
@@ -460,20 +485,29 @@ def analyze(path_or_bag) -> Analysis:
                 stamp, _, _, ne = pjs(d, False)
                 if ne == 0:
                     stamp, pos, vel, _ = pjs(d)
-                    starts[stamp] = (pos[0], vel[0] * T, pos[1], vel[1] * T)
+                    starts_ns.append(stamp)
+                    starts_v.extend((pos[0], vel[0] * T, pos[1], vel[1] * T))
             elif key == HS:
                 stamp, pos, vel, _ = pjs(d)
-                strikes[stamp] = (pos[0], vel[0] * T, pos[1], vel[1] * T)
+                strike_ns.append(stamp)
+                strike_v.extend((pos[0], vel[0] * T, pos[1], vel[1] * T))
             elif key == TQ:
                 stamp, _, _, eff = pjs(d)
-                torques[stamp] = eff[0] / torque_unit if len(eff) == 1 else math.nan
+                torque_ns.append(stamp)
+                torque_v.append(eff[0] / torque_unit if len(eff) == 1 else math.nan)
             elif key == IM:
                 stamp, px, _, _ = parse_vector3_stamped(d)
-                impulses[stamp] = px * T
+                imp_ns.append(stamp)
+                imp_v.append(px * T)
             elif key == SU:
                 labels, data = parse_float64_multiarray(d)
                 summary_labels = labels
-                summaries.append(data)
+                if summary_width is None:
+                    summary_width = len(data)
+                if len(data) == summary_width and summary_width:
+                    summaries.extend(data)
+                else:
+                    summary_skipped += 1
             elif key == DG:
                 _stamp, statuses = parse_diagnostic_array(d)
                 for st in statuses:
@@ -486,52 +520,55 @@ def analyze(path_or_bag) -> Analysis:
                             f"({exc})") from None
 
     # -- assemble the steps: S_0 < H_0 = S_1 < H_1 = ... ----------------------------------
-    S = sorted(starts)
-    H = sorted(strikes)
-    if not S:
+    S, starts_t = _table(starts_ns, starts_v, 4)
+    H, strikes_t = _table(strike_ns, strike_v, 4)
+    torques = _Lookup(*_table(torque_ns, torque_v, 1))
+    impulses = _Lookup(*_table(imp_ns, imp_v, 1))
+    if not len(S):
         raise AnalysisError(f"{bag.path}: no step-start joint_states message (empty effort); "
                             "nothing to analyse")
-    xs, ys, th0, ga0 = [], [], [], []
-    taus, us, ps, pre = [], [], [], []
+    nS, nH = int(S.size), int(H.size)
+    A = np.empty((nS + 1, 4))                  # step starts (theta0, x, gamma0, y)
+    taus, us, ps = np.empty(nS), np.empty(nS), np.empty(nS)
+    pre = np.empty((nS, 4))
     hi = 0
     x_last_source = "joint_states step start"
     beta = params.strike_angle
     cb = math.cos(beta)
-    for k, s_ns in enumerate(S):
-        a = starts[s_ns]
-        xs.append(a[1]); ys.append(a[3]); th0.append(a[0]); ga0.append(a[2])
-        while hi < len(H) and H[hi] <= s_ns:
-            hi += 1
+    steps = 0
+    for k in range(nS):
+        s_ns = int(S[k])
+        A[k] = starts_t[k]
+        hi += int(np.searchsorted(H[hi:], s_ns, side="right"))
         u = torques.get(s_ns)
-        if u is None or not math.isfinite(u) or hi >= len(H):
+        if u is None or not math.isfinite(u) or hi >= nH:
             break                              # the step was not completed
-        h_ns = H[hi]
-        if k + 1 < len(S) and S[k + 1] < h_ns:
-            notes.append(f"step {k}: a step start at {S[k + 1]} ns precedes its heel strike "
-                         f"{h_ns} ns; stopped there")
+        h_ns = int(H[hi])
+        if k + 1 < nS and int(S[k + 1]) < h_ns:
+            notes.append(f"step {k}: a step start at {int(S[k + 1])} ns precedes its heel "
+                         f"strike {h_ns} ns; stopped there")
             break
         p = impulses.get(h_ns)
         if p is None:
             break
-        taus.append((h_ns - s_ns) / NS / T)
-        us.append(u)
-        ps.append(p)
-        pre.append(strikes[h_ns])
-        if k + 1 < len(S):
-            if S[k + 1] != h_ns:
-                notes.append(f"step {k + 1}: start stamp {S[k + 1]} ns differs from the heel "
-                             f"strike {h_ns} ns")
+        taus[k] = (h_ns - s_ns) / NS / T
+        us[k] = u
+        ps[k] = p
+        pre[k] = strikes_t[hi]
+        steps = k + 1
+        if k + 1 < nS:
+            if int(S[k + 1]) != h_ns:
+                notes.append(f"step {k + 1}: start stamp {int(S[k + 1])} ns differs from the "
+                             f"heel strike {h_ns} ns")
         else:
-            v = strikes[h_ns]
-            thd = cb * v[1] + params.impulse_scale * p          # impact map (3)
-            xs.append(thd); ys.append(cb * thd); th0.append(v[2]); ga0.append(v[0])
+            v = strikes_t[hi]
+            thd = cb * float(v[1]) + params.impulse_scale * p          # impact map (3)
+            A[k + 1] = (v[2], thd, v[0], cb * thd)                     # (2), (4)
             x_last_source = ("impact map (3)-(4) on the last heel_strike and heel_impulse_cmd "
                              "(no step-start message follows the last completed step)")
-    steps = len(taus)
-    if len(xs) > steps + 1:
-        del xs[steps + 1:], ys[steps + 1:], th0[steps + 1:], ga0[steps + 1:]
-    x = np.array(xs)
-    tau = np.array(taus)
+    A = A[:steps + 1]
+    x, ys, th0, ga0 = A[:, 1].copy(), A[:, 3].copy(), A[:, 0].copy(), A[:, 2].copy()
+    tau, us, ps, pre = taus[:steps].copy(), us[:steps].copy(), ps[:steps].copy(), pre[:steps].copy()
 
     # -- how it ended ------------------------------------------------------------------------
     fell = fall_step = fall_reason = None
@@ -551,7 +588,10 @@ def analyze(path_or_bag) -> Analysis:
 
     # -- cross-check against step_summary ---------------------------------------------------
     cross = None
-    if summaries:
+    if summary_skipped:
+        notes.append(f"{summary_skipped} step_summary records of another length were skipped")
+    if summary_width:
+        summaries = np.frombuffer(summaries, dtype=float).reshape(-1, summary_width)
         labels = (summary_labels[0].split(",") if summary_labels else list(C.SUMMARY_FIELDS))
         col = {name: i for i, name in enumerate(labels)}
         ours = dict(t_start=None, x=x, y=np.array(ys), tau=tau, u=np.array(us), P=np.array(ps),
