@@ -23,12 +23,16 @@ demo: $(STAMP)
 	$(VENV)/bin/biped-walk run --params-file msg_configs/paper_period1.yaml --bag bags/demo_period1.mcap
 	@echo
 	$(VENV)/bin/biped-walk info bags/demo_period1.mcap
+	@echo
+	$(VENV)/bin/biped-walk analyze bags/demo_period1.mcap
 
 test: $(STAMP)
 	$(PY) -m pytest -q tests
 
 bench: $(STAMP)
 	$(PY) scripts/bench_core.py
+	$(PY) scripts/bench_ros.py
+	$(PY) scripts/bench_analysis.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
