@@ -215,6 +215,7 @@ class ReplayOptions:
     clock_hz: Optional[float] = None
     start_paused: bool = False
     wait_for_subscribers: int = 0
+    wait_timeout: Optional[float] = None     # wall s; None = until stopped
     domain_id: int = 0
     progress: Optional[bool] = None
     ack_timeout: float = 2.0
@@ -503,8 +504,16 @@ def replay(path: str, opts: ReplayOptions, *, controls: Optional[Controls] = Non
 
         # wait for subscribers (not rosbag2's default; deterministic tests)
         if opts.wait_for_subscribers > 0:
+            t_give_up = (None if opts.wait_timeout is None
+                         else time.monotonic() + opts.wait_timeout)
             while not controls and any(p.get_subscription_count() < opts.wait_for_subscribers
                                        for p in pubs.values()):
+                if t_give_up is not None and time.monotonic() > t_give_up:
+                    short = [t for t, p in pubs.items()
+                             if p.get_subscription_count() < opts.wait_for_subscribers]
+                    raise ReplayError(f"--wait-for-subscribers {opts.wait_for_subscribers}: "
+                                      f"not reached in {opts.wait_timeout:g} s on "
+                                      + ", ".join(short))
                 progress.update(0.0, 0, False, f"[waiting for {opts.wait_for_subscribers} "
                                 "subscriber(s) on every topic]")
                 tick()
