@@ -6,19 +6,23 @@ over DDS, each bag on its own ROS domain id 40-49). The oracle is
 
 Tolerances and where they come from:
 
-- ``x, y, u, p``, pre-impact state: 1e-12 (relative to max(1, |value|)). The bag holds SI values: the simulator divides
-  rates by ``T`` and the controller multiplies ``u`` by ``m g l`` and ``p`` by ``1/T``; the
-  analysis undoes it, which costs a few ulps (measured: <= 1e-13).
+- ``x, y, u, p``, pre-impact state: 1e-12 relative to max(1, |value|). The bag holds SI
+  values: the simulator divides rates by ``T`` and the controller multiplies ``u`` by ``m g l`` and ``p`` by ``1/T``; the
+  analysis undoes it, which costs a few ulps (measured: <= 1e-13). That holds for the whole
+  walk where round-off does not grow (a = 117, linear and nonlinear); where it does (the
+  paper law's -17.17 direction; the a = 120 steps with tau ~ 10) the walk is checked step by
+  step from the recorded start states, and the whole walk only as far as the growth allows.
 - ``tau``: ``(1 ns) / T`` (+1e-12). Each stamp is the simulator's float sim time rounded to
   an integer ns, so a difference of two stamps is off by less than 1 ns; normalised that is
   ``1e-9 / sqrt(l/g) = 3.13e-9`` here. (A bound of 2e-9 is exceeded: the difference of two
   independent roundings exceeds 0.64 ns for ~13 % of the steps; measured max 2.96e-9.)
-- Fixed point vs ``x01`` of (14): 1e-9 (the brief's bound). The quadratic fit is exact for
-  the quadratic stride map (13), which the ``exact`` law follows to round-off.
-- Multiplier vs ``lambda01`` of (18): 1e-9 on the linear plant, 1e-7 on the nonlinear plant
-  (whose DOP853 integrator puts ~1e-13 per step on x_{k+1}, and the window of 25 pairs has
-  a spread of only ~1e-3: the fit's own standard error is ~1e-10); in both cases also within
-  50 standard errors of the fit.
+- Fixed point vs ``x01`` of (14): 1e-9. The quadratic fit is exact for the quadratic stride
+  map (13), which the ``exact`` law follows to round-off (measured 6e-17; 3e-11 at a = 120).
+- Multiplier vs ``lambda01`` of (18): 1e-9, and within 50 of the fit's own standard errors
+  (from its residuals). The walks follow (13) to round-off, so the quadratic fit's slope at x*
+  is limited by the residual noise over the window's spread: measured differences 1.4e-13
+  (linear, 100 pairs), 1.7e-13 (nonlinear, 25 pairs), 4.8e-11 (a = 120, the 2.3e-10 step of
+  the whole-walk test inside the window) with standard errors 3e-13, 8e-14, 7e-10.
 """
 from __future__ import annotations
 
@@ -215,7 +219,7 @@ def test_last_start_state_of_a_completed_run(lin117, paper):
 
 # -- fixed point, multiplier, period -------------------------------------------------------------
 
-@pytest.mark.parametrize("name,lam_tol", [("lin117", 1e-9), ("nonlin", 1e-7), ("a120", 1e-9)])
+@pytest.mark.parametrize("name,lam_tol", [("lin117", 1e-9), ("nonlin", 1e-9), ("a120", 1e-9)])
 def test_fixed_point_and_multiplier_match_theory(request, name, lam_tol):
     c = _case(request, name)
     a = c["result"]
