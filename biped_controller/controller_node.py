@@ -84,7 +84,7 @@ class ControllerNode(Node):
 
     # -- callbacks ---------------------------------------------------------------------
     def joint_states_callback(self, msg: JointState) -> None:
-        if not self.expect_step_start:
+        if not self.expect_step_start or self.finished:
             return
         ns = R.stamp_ns(msg.header.stamp)
         if self.strike_ns is not None and ns != self.strike_ns:
@@ -122,7 +122,7 @@ class ControllerNode(Node):
         for st in msg.status:
             if st.name == C.SIMULATOR_NODE and any(kv.key == "state" and kv.value in _FINAL
                                                    for kv in st.values):
-                self.finished = True
+                self.finish("done", "the simulator finished")
 
     def _report(self, reason: str, ns: int) -> None:
         arr = DiagnosticArray()
@@ -135,7 +135,20 @@ class ControllerNode(Node):
 
     # -- ending ------------------------------------------------------------------------
     def stop(self, why: str) -> None:
+        self.finish("stopped", why)
+
+    def finish(self, state: str, message: str) -> None:
+        """Final status with the count published per topic (a recorder waits for it)."""
+        if self.finished:
+            return
         self.finished = True
+        self.published[C.DIAGNOSTICS] += 1          # the final status counts itself
+        arr = DiagnosticArray()
+        values = [KeyValue(key="state", value=state)]
+        values += [KeyValue(key=f"published {t}", value=str(n)) for t, n in self.published.items()]
+        arr.status = [DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_name(),
+                                       message=message, hardware_id="biped_walker", values=values)]
+        self.diag_pub.publish(arr)
 
     def flush(self, timeout: float = 2.0) -> bool:
         from rclpy.duration import Duration

@@ -74,12 +74,14 @@ class RecorderNode(Node):
         self.finished = False
         self.succeeded = True
         self.steps_recorded = 0
-        self.expected_extra: dict[str, int] = {}   # other publishers' counts (in-process runs)
+        self.peer_finals: dict[str, dict[str, str]] = {}   # the controller's final status
+        self.expect_controller = True
         self.sim_s = 0.0
 
     def _subscribe(self, t) -> None:
         self.subs.append((t.name, self.create_subscription(
-            R.msg_class(t.type), t.name, _never_called, R.qos(t.name, depth=RECORD_DEPTH),
+            R.msg_class(t.type), t.name, _never_called,
+            R.qos(t.name, depth=RECORD_DEPTH, keep_all=True),
             raw=True)))
 
     def drain(self, min_interval: float = 0.0) -> int:
@@ -137,19 +139,28 @@ class RecorderNode(Node):
                 if st.name == C.SIMULATOR_NODE and vals.get("state") in _FINAL:
                     self.final = dict(vals, message=st.message)
                     self.final_at = time.monotonic()
+                elif st.name == C.CONTROLLER_NODE and vals.get("state") in _FINAL:
+                    self.peer_finals[st.name] = vals
 
     # -- ending ------------------------------------------------------------------------
     def published_counts(self) -> dict[str, int]:
+        """What the simulator and the controller say they published (their final statuses)."""
         if not self.final:
             return {}
         pre = "published "
-        return {k[len(pre):]: int(v) for k, v in self.final.items() if k.startswith(pre)}
+        out: dict[str, int] = {}
+        for vals in [self.final] + list(self.peer_finals.values()):
+            for k, v in vals.items():
+                if k.startswith(pre):
+                    out[k[len(pre):]] = out.get(k[len(pre):], 0) + int(v)
+        return out
 
     def caught_up(self) -> bool:
+        """Every message the simulator and the controller published is recorded."""
+        if not self.final or (self.expect_controller and C.CONTROLLER_NODE not in self.peer_finals):
+            return False
         pub = self.published_counts()
-        for topic, n in self.expected_extra.items():
-            pub[topic] = pub.get(topic, 0) + n
-        return bool(pub) and all(self.counts.get(t, 0) >= n for t, n in pub.items())
+        return all(self.counts.get(t, 0) >= n for t, n in pub.items())
 
     def simulator_gone(self) -> bool:
         return self.saw_simulator and self.count_publishers(C.JOINT_STATES) == 0
@@ -192,6 +203,8 @@ class RecorderNode(Node):
         run = {"recorded " + t: str(n) for t, n in self.counts.items()}
         if self.final:
             run.update({k: v for k, v in self.final.items()})
+            # what every node published (the simulator's and the controller's final statuses)
+            run.update({"published " + t: str(n) for t, n in self.published_counts().items()})
         if note:
             run["recorder_note"] = note
         self.writer.add_metadata("biped_walker/run", run)

@@ -37,11 +37,13 @@ _DUR = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPoli
 _HIST = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}
 
 
-def qos(topic: str, depth: Optional[int] = None) -> QoSProfile:
-    """The contract's QoS of ``topic`` (``depth`` overrides the history depth, e.g. a recorder)."""
+def qos(topic: str, depth: Optional[int] = None, keep_all: bool = False) -> QoSProfile:
+    """The contract's QoS of ``topic`` (``depth`` overrides the history depth; ``keep_all``
+    the history, e.g. a recorder that must not lose a message)."""
     t = C.topic(topic)
+    history = HistoryPolicy.KEEP_ALL if keep_all else _HIST[t.history]
     return QoSProfile(reliability=_REL[t.reliability], durability=_DUR[t.durability],
-                      history=_HIST[t.history], depth=depth or t.depth)
+                      history=history, depth=depth or t.depth)
 
 
 def qos_dict(profile: QoSProfile) -> dict[str, Any]:

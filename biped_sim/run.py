@@ -190,6 +190,8 @@ def _finish_report(report: RunReport, outcome: dict[str, Any], recorder, sim_t_s
         fs = outcome.get("fall_step")
         report.fall_step = int(fs) if fs not in (None, "", "None") else None
         report.published = {k: int(v) for k, v in outcome.get("published", {}).items()}
+    if recorder is not None and recorder.final:
+        report.published = recorder.published_counts()
     if recorder is not None:
         report.recorded = dict(recorder.counts)
         report.bag_note = recorder.end_note
@@ -221,23 +223,15 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
         for n in nodes:
             ex.add_node(n)
 
-        answered = {"deadline": None}
-
         def done() -> bool:
             bar.update(sim.k)
-            if not sim.finished:
-                if recorder is not None:
-                    recorder.drain(0.01)
-                return False
-            # the controller answers every step start, the last one too: let it, then record it
-            if answered["deadline"] is None:
-                answered["deadline"] = time.monotonic() + 2.0
-            if ctl.steps_commanded < sim.k + 1 and time.monotonic() < answered["deadline"]:
-                return False
             if recorder is None:
-                return True
-            recorder.expected_extra = dict(ctl.published)
-            return recorder.poll()
+                return sim.finished and ctl.finished
+            if not sim.finished:
+                recorder.drain(0.01)
+                return False
+            return recorder.poll()      # complete: both final statuses and every message
+
         R.spin_until(ex, done, stop, poll=0.1)
         if stop:
             report.signal = stop.signal
@@ -251,7 +245,7 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
                            "final status")
         if sim is not None:
             _finish_report(report, sim.outcome, recorder, sim.t_n * sim.units.time)
-            if ctl is not None:
+            if ctl is not None and recorder is None:
                 for topic, n in ctl.published.items():
                     report.published[topic] = report.published.get(topic, 0) + n
         for n in nodes:

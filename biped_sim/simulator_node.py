@@ -227,15 +227,15 @@ class SimulatorNode(Node):
     def _begin_step(self) -> None:
         """Publish the step-start state A_k and wait for the torque command."""
         self._take_update()
+        if self.k >= self.settings.steps:
+            # the state after the last impact is not a step start (no step follows, and no
+            # command is asked for); it is x_N = (3) of the last heel_strike and impulse
+            self.finish(OK, "done", f"walked {self.k} steps")
+            return
         ns = self.units.stamp_ns(self.t_n)
         self._pub_clock(ns)
         self._joint_state(C.JOINT_STATES, ns, self.state, None)
         self._markers(ns, self.state)
-        if self.k >= self.settings.steps:
-            # the state after the last impact is published too (x_N of the stride map); the
-            # controller's answer to it arrives after the end and is not used
-            self.finish(OK, "done", f"walked {self.k} steps")
-            return
         self._await("torque", ns)
 
     def _await(self, phase: str, ns: int) -> None:

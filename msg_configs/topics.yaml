@@ -19,10 +19,16 @@
 #   simulator: heel_strike (pre-impact state)           -> controller: heel_impulse_cmd
 #   simulator: step_summary, then the next step start
 # A reply that does not arrive within the simulator's command_timeout ends the run.
+#
+# QoS: every topic is offered reliable with keep_all history, so a slow subscriber (the recorder
+# in another process) gets every message: a keep_last writer may drop a sample that a reader
+# has not acknowledged yet (Fast DDS repairs losses at its heartbeat, every few seconds, by which
+# time a keep_last history has moved on). keep_all makes publish wait instead (backpressure).
+# The depth below is the depth a keep_last subscriber should use for the topic.
 topics:
   - topic: joint_states
     type: sensor_msgs/msg/JointState
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 1000}
     units: "position rad, velocity rad/s, effort N m (effort[1] = hip torque on the swing leg)"
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
@@ -33,14 +39,17 @@ topics:
       ended the previous step (step 0: stamp 0); swing samples carry effort [0, hip torque].
   - topic: /clock
     type: rosgraph_msgs/msg/Clock
-    qos: {reliability: best_effort, durability: volatile, history: keep_last, depth: 1}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 1}
     units: "s (sim time)"
     publisher: biped_simulator
     subscribers: [every node with use_sim_time, biped_recorder]
-    description: Sim time, published with every joint_states message and every heel strike.
+    description: >-
+      Sim time, published with every joint_states message and every heel strike. Offered
+      reliable (keep_all) so a recorder loses none; rclpy's TimeSource subscribes best-effort,
+      depth 1, which a reliable publisher serves.
   - topic: heel_strike
     type: sensor_msgs/msg/JointState
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 100}
     units: "position rad, velocity rad/s, effort N m"
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
@@ -50,7 +59,7 @@ topics:
       heel_impulse_cmd with the same stamp.
   - topic: hip_torque_cmd
     type: sensor_msgs/msg/JointState
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 100}
     units: "effort N m"
     publisher: biped_controller
     subscribers: [biped_simulator, biped_recorder]
@@ -59,7 +68,7 @@ topics:
       effort [torque]; header.stamp = the stamp of the step-start joint_states it answers.
   - topic: heel_impulse_cmd
     type: geometry_msgs/msg/Vector3Stamped
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 100}
     units: "vector.x N s (impulse along the trailing leg, towards the hip); y = z = 0"
     publisher: biped_controller
     subscribers: [biped_simulator, biped_recorder]
@@ -68,7 +77,7 @@ topics:
       trailing_leg; header.stamp = the stamp of the heel_strike it answers.
   - topic: step_summary
     type: std_msgs/msg/Float64MultiArray
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 100}
     units: "per field, see layout.dim[0].label"
     publisher: biped_simulator
     subscribers: [biped_recorder]
@@ -79,7 +88,7 @@ topics:
       map from joint_states, heel_strike and the commands.
   - topic: walker_markers
     type: visualization_msgs/msg/MarkerArray
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
+    qos: {reliability: reliable, durability: volatile, history: keep_all, depth: 1000}
     units: "m, in frame world (x forward, z up)"
     publisher: biped_simulator
     subscribers: [biped_recorder, Foxglove 3D panel]

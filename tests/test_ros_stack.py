@@ -85,7 +85,8 @@ def test_ros_walk_equals_reference_walker(tmp_path, plant, law):
     assert (rep.state == "fell") == ref.fell, (rep.state, ref.fall_reason)
     x, u, p, strikes, msgs = stride_from_bag(path, params)
     n = ref.steps_walked
-    assert len(x) == n + 1, (len(x), n)
+    # a step start is published for every step begun: n + 1 after a fall, n after a full walk
+    assert len(x) == (n + 1 if ref.fell else n), (len(x), n)
     if ref.fell:
         # A walk that falls is unstable: (12) as printed has the multiplier -17.17 on the
         # linear plant (README, `biped-walk floquet --law paper`), so the ulps of the SI round
@@ -96,8 +97,8 @@ def test_ros_walk_equals_reference_walker(tmp_path, plant, law):
         tol = 1e-15 * 18.0 ** np.arange(n + 1)
     else:
         tol = np.full(n + 1, ROUND_TRIP)
-    assert np.all(np.abs(x - ref.x) <= tol), f"x_k through ROS vs the reference walker: {x - ref.x}"
-    assert len(u) == n + 1 and len(p) == n, (len(u), len(p), n)
+    assert np.all(np.abs(x - ref.x[:len(x)]) <= tol[:len(x)]), "x_k through ROS vs the reference walker"
+    assert len(u) == len(x) and len(p) == n, (len(u), len(p), n)
     u = u[:n]
     assert np.all(np.abs(u - ref.u) <= tol[:n] * max(1.0, np.abs(ref.u).max(initial=1))), "u_k"
     assert np.all(np.abs(p - ref.p) <= tol[:n] * 100), "p_k (|p| ~ 0.1-5, |a x^2| ~ 5)"
@@ -245,12 +246,8 @@ def test_run_leaves_a_complete_bag(tmp_path, processes):
     bag = _assert_complete_bag(str(path), 50)
     ref = reference(WalkerParams(torque_law="exact"), 50)
     x, *_ = stride_from_bag(str(path), WalkerParams())
-    np.testing.assert_allclose(x, ref.x, rtol=0, atol=ROUND_TRIP, err_msg="x_k")
-    # the controller answers every step start, the final state after step 50 included
-    # (over DDS the last answer may come after the recorder closed: it is not used anyway)
-    assert "/hip_torque_cmd" in bag.topics, (list(bag.topics), rep)
-    assert bag.topics["/hip_torque_cmd"].count in ((50, 51) if processes else (51,)), \
-        bag.topics["/hip_torque_cmd"]
+    np.testing.assert_allclose(x, ref.x[:50], rtol=0, atol=ROUND_TRIP, err_msg="x_k")
+    assert bag.topics["/hip_torque_cmd"].count == 50, bag.topics["/hip_torque_cmd"]
     assert bag.topics["/heel_impulse_cmd"].count == 50
 
 
@@ -268,7 +265,7 @@ def test_two_runs_at_once_do_not_interfere(tmp_path):
         _assert_complete_bag(str(path), 40)
         params = WalkerParams(torque_law="exact", impulse_gain_a=a)
         x, *_ = stride_from_bag(str(path), params)
-        np.testing.assert_allclose(x, reference(params, 40).x, rtol=0, atol=ROUND_TRIP,
+        np.testing.assert_allclose(x, reference(params, 40).x[:40], rtol=0, atol=ROUND_TRIP,
                                    err_msg=f"run with a={a} heard the other run")
 
 
@@ -435,5 +432,5 @@ def test_nodes_as_console_scripts(tmp_path):
     bag = _assert_complete_bag(str(path), 20)
     assert bag.metadata["biped_walker/parameters"]["torque_law"] == "exact"
     x, *_ = stride_from_bag(str(path), WalkerParams())
-    np.testing.assert_allclose(x, reference(WalkerParams(torque_law="exact"), 20).x, rtol=0,
+    np.testing.assert_allclose(x, reference(WalkerParams(torque_law="exact"), 20).x[:20], rtol=0,
                                atol=ROUND_TRIP, err_msg="x_k of the three-process walk")
