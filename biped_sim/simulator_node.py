@@ -363,11 +363,13 @@ class SimulatorNode(Node):
 
     def diagnostics_callback(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
-            if st.name == self.get_name() or st.level != bytes([ERROR]):
+            if st.name == self.get_name():
                 continue
             vals = {kv.key: kv.value for kv in st.values}
-            if "stamp_ns" in vals:
+            if st.level == bytes([ERROR]) and "stamp_ns" in vals:
                 self.controller_reasons[int(vals["stamp_ns"])] = st.message
+            elif vals.get("state") == "stopped" and not self.finished:
+                self.stop(f"{st.name} stopped ({st.message})")      # e.g. SIGTERM to it
 
     def tick_callback(self) -> None:
         if self.finished:

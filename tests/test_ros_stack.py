@@ -306,50 +306,46 @@ def test_signal_to_run_finalizes_the_bag(tmp_path, sig, processes):
     assert bag.topics["/step_summary"].count == rep["steps_walked"], rep
 
 
-def test_sigterm_to_the_simulator_process_ends_the_run(tmp_path):
-    """SIGTERM to a node process (the simulator child of a --processes run)."""
-    path = tmp_path / "node.mcap"
+def _signal_a_child(tmp_path, domain, module, sig, extra=()):
+    """A long --processes run; ``sig`` to its child ``module`` once it records; its report."""
+    path = tmp_path / "child.mcap"
     pr = subprocess.Popen([sys.executable, "-m", "biped_sim.cli", "run", "--json", "--processes",
-                           "--domain-id", "34", "--steps", "1000000", "--real-time", "20",
-                           "--law", "exact", "--bag", str(path)],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(34))
+                           "--domain-id", str(domain), "--steps", "1000000", "--real-time", "20",
+                           "--law", "exact", "--bag", str(path), *extra],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(domain))
     try:
-        assert _wait_for_file(path, 200_000), "the run did not start recording"
-        children = subprocess.run(["pgrep", "-f", "biped_sim.simulator_node", "-P", str(pr.pid)],
+        assert _wait_for_file(path, 100_000), "the run did not start recording"
+        children = subprocess.run(["pgrep", "-f", module, "-P", str(pr.pid)],
                                   capture_output=True, text=True).stdout.split()
-        assert children, "no simulator child process"
-        os.kill(int(children[0]), signal.SIGTERM)
-        out, err = pr.communicate(timeout=30)
+        assert children, f"no {module} child process"
+        os.kill(int(children[0]), sig)
+        out, err = pr.communicate(timeout=60)
     finally:
         if pr.poll() is None:
             pr.kill()
-    rep = json.loads(out)
+    return pr.returncode, json.loads(out), B.open_bag(str(path))
+
+
+def test_sigterm_to_the_simulator_process_ends_the_run(tmp_path):
+    """SIGTERM to a node process (the simulator child of a --processes run)."""
+    code, rep, bag = _signal_a_child(tmp_path, 34, "biped_sim.simulator_node", signal.SIGTERM)
     assert rep["state"] == "stopped" and "SIGTERM" in rep["message"], rep
-    bag = B.open_bag(str(path))
+    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
+
+
+def test_sigterm_to_the_controller_process_ends_the_run(tmp_path):
+    code, rep, bag = _signal_a_child(tmp_path, 19, "biped_controller.controller_node",
+                                     signal.SIGTERM)
+    assert rep["state"] == "stopped" and "biped_controller stopped (stopped by SIGTERM)" in rep["message"], rep
     assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
 
 
 def test_controller_that_dies_times_out_and_the_bag_is_finalized(tmp_path):
     """SIGKILL the controller child: the simulator's command timeout ends the run."""
-    path = tmp_path / "dead.mcap"
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.cli", "run", "--json", "--processes",
-                           "--domain-id", "35", "--steps", "1000000", "--real-time", "20",
-                           "--command-timeout", "1", "--law", "exact", "--bag", str(path)],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(35))
-    try:
-        assert _wait_for_file(path, 100_000), "the run did not start recording"
-        children = subprocess.run(["pgrep", "-f", "biped_controller.controller_node", "-P",
-                                   str(pr.pid)], capture_output=True, text=True).stdout.split()
-        assert children, "no controller child process"
-        os.kill(int(children[0]), signal.SIGKILL)
-        out, err = pr.communicate(timeout=60)
-    finally:
-        if pr.poll() is None:
-            pr.kill()
-    rep = json.loads(out)
+    code, rep, bag = _signal_a_child(tmp_path, 35, "biped_controller.controller_node",
+                                     signal.SIGKILL, ("--command-timeout", "1"))
     assert rep["state"] == "timeout" and "controller died or never came" in rep["message"], rep
-    assert pr.returncode == 1, pr.returncode
-    bag = B.open_bag(str(path))
+    assert code == 1, code
     assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "timeout"
 
 
