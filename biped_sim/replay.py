@@ -13,9 +13,16 @@ The publisher QoS of a topic comes from its channel's ``offered_qos_profiles``: 
 publishers offered the same compatibility policies (reliability, durability, deadline,
 liveliness), else rosbag2's default offer (reliable, volatile, keep_last 10). History and depth:
 the recorded ones when the bag knows them; a graph-discovered profile has ``history: unknown,
-depth: 0`` (DDS does not propagate them), and then the depth of the topic in
-``msg_configs/topics.yaml`` is used (rosbag2 would use keep_last 10, which can drop reliable
-samples at a high ``--rate``), or keep_last 10 for a topic that is not in the contract.
+depth: 0`` (DDS does not propagate them), and then the history and depth of the topic in
+``msg_configs/topics.yaml`` are used (keep_all: a publish waits for a slow reliable reader
+instead of dropping; rosbag2 would use keep_last 10, and a keep_last writer drops samples a
+reader has not acknowledged yet, which at a high ``--rate`` we measured), or keep_last 10 for
+a topic that is not in the contract.
+
+Delivery: the bytes published are the recorded bytes. A subscriber in another process may
+receive up to 3 more zero bytes: Fast DDS pads a serialized payload to a multiple of 4 on the
+wire (within one process the bytes arrive as published). Reliable topics lose nothing; a
+best-effort one (an old bag's ``/clock``) can drop samples under load.
 
 Options (as ``ros2 bag play``): ``--rate``, ``--topics``/``--exclude-topics`` (names with or
 without the leading ``/``), ``--remap FROM:=TO`` (ROS remapping rules, applied by rcl),
@@ -174,10 +181,11 @@ def playback_qos(topic: str, qos_yaml: str) -> tuple[dict[str, Any], Optional[st
     if chosen["history"] not in ("keep_last", "keep_all") or (
             chosen["history"] == "keep_last" and chosen["depth"] <= 0):
         try:
-            depth = C.topic(topic.lstrip("/") if topic != C.CLOCK else topic).depth
+            t = C.topic(topic.lstrip("/") if topic != C.CLOCK else topic)
+            history, depth = t.history, t.depth
         except KeyError:
-            depth = ROSBAG2_DEFAULT_DEPTH
-        chosen["history"], chosen["depth"] = "keep_last", depth
+            history, depth = "keep_last", ROSBAG2_DEFAULT_DEPTH
+        chosen["history"], chosen["depth"] = history, depth
     return chosen, note
 
 

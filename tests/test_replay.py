@@ -192,13 +192,16 @@ RECORDED = """- history: unknown
   avoid_ros_namespace_conventions: false"""
 
 
-def test_playback_qos_recorded_profile_with_contract_depth():
+def test_playback_qos_recorded_profile_with_contract_history():
+    from biped_sim import contract as C
     d, note = RP.playback_qos("/clock", RECORDED)
     assert note is None, note
-    assert (d["reliability"], d["durability"], d["history"], d["depth"]) == \
-        ("best_effort", "volatile", "keep_last", 1), f"/clock: contract depth 1 expected, {d}"
+    assert (d["reliability"], d["durability"]) == ("best_effort", "volatile"), \
+        f"/clock: the recorded policies are offered, {d}"
+    js = C.topic("joint_states")
     d, _ = RP.playback_qos("/joint_states", RECORDED.replace("best_effort", "reliable"))
-    assert (d["reliability"], d["depth"]) == ("reliable", 1000), d
+    assert (d["reliability"], d["history"], d["depth"]) == ("reliable", js.history, js.depth), \
+        f"unknown recorded history: the contract's {js.history}/{js.depth} expected, {d}"
     d, _ = RP.playback_qos("/not_in_contract", RECORDED)
     assert d["depth"] == RP.ROSBAG2_DEFAULT_DEPTH, f"rosbag2's keep_last 10 expected: {d}"
     d, _ = RP.playback_qos("/x", RECORDED.replace("history: unknown", "history: keep_last")
@@ -275,9 +278,12 @@ def test_replay_offers_the_recorded_qos(short_bag):
                   on_publish=look)
     finally:
         lis.close()
-    assert seen["/clock"] == [("BEST_EFFORT", "VOLATILE")], seen
+    bag = B.open_bag(short_bag)
+    for t, info in bag.topics.items():
+        rec = RP.parse_offered_qos(info.qos, t)[0]
+        assert seen[t] == [(rec["reliability"].upper(), rec["durability"].upper())], \
+            f"{t}: offered {seen[t]}, recorded {rec['reliability']}/{rec['durability']}"
     assert seen["/diagnostics"] == [("RELIABLE", "TRANSIENT_LOCAL")], seen
-    assert seen["/joint_states"] == [("RELIABLE", "VOLATILE")], seen
 
 
 def test_loop_plays_the_bag_twice(short_bag):
@@ -401,26 +407,44 @@ def test_cli_start_paused_resumes_on_sigusr1(short_bag):
     assert held == 0, f"{held} messages arrived while paused"
     assert proc.returncode == 0, err
     for t, seq in want.items():
+        if t == "/clock" and RP.playback_qos(t, B.open_bag(short_bag).topics[t].qos)[0][
+                "reliability"] == "best_effort":     # between processes: may drop under load
+            got = set(lis.got[t])
+            kept = [m for m in seq if any(m + bytes(k) in got for k in range(4))]
+            assert len(kept) == len(lis.got[t]) and kept, f"/clock: not a subsequence of the bag"
+            continue
         assert unpadded(lis.got[t], seq) == seq, f"{t} after resume"
 
 
-def test_cli_sigint_ends_a_loop_cleanly(short_bag):
-    domain = 83
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                         ids=["SIGINT", "SIGTERM"])
+def test_cli_signal_ends_a_loop_cleanly(short_bag, sig, code):
+    domain = 83 if sig == signal.SIGINT else 60
     lis = bag_listener(short_bag, domain, topics=["/joint_states"])
     proc = _replay_proc([short_bag, "--loop", "--topics", "joint_states",
                          "--wait-for-subscribers", "1", "--json"], domain)
     try:
         lis.drain(lambda: lis.total >= 10)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
         lis.close()
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     rep = json.loads(out)
-    assert rep["state"] == "stopped" and rep["signal"] == "SIGINT", rep
+    assert rep["state"] == "stopped" and rep["signal"] == sig.name, rep
     assert "Traceback" not in err, err
+
+
+def test_cli_progress_line_and_summary(short_bag):
+    r = subprocess.run(EXE + ["replay", short_bag, "--rate", "10", "--progress",
+                              "--domain-id", "61"], env=ENV, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "replay [" in r.stderr and "\x1b[K" in r.stderr, f"no progress line: {r.stderr!r}"
+    n = B.open_bag(short_bag).message_count
+    assert r.stdout.startswith(f"replay: done: {n} messages"), r.stdout
 
 
 # -- bad inputs ------------------------------------------------------------------------------
