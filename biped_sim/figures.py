@@ -212,7 +212,8 @@ def read_walk(path: str) -> Walk:
             m = deserialize_message(data, DiagnosticArray)
             for st in m.status:
                 vals = {kv.key: kv.value for kv in st.values}
-                if vals.get("state") in ("done", "fell", "timeout", "stopped"):
+                if st.name == C.SIMULATOR_NODE and vals.get("state") in ("done", "fell",
+                                                                          "timeout", "stopped"):
                     final = (vals["state"], st.message, vals)
     rows.sort(key=lambda r: (r[0], _KIND_ORDER[r[1]]))
     if not any(r[1] == 0 for r in rows):

@@ -157,6 +157,10 @@ def test_same_parameters_same_messages(tmp_path):
         contents.append(by_topic)
     assert contents[0].keys() == contents[1].keys()
     for topic in contents[0]:
+        if topic == "/diagnostics":
+            # two publishers (simulator, controller): the order between them is not defined
+            for c in contents:
+                c[topic].sort()
         assert contents[0][topic] == contents[1][topic], f"{topic} differs between runs"
 
 
