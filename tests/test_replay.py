@@ -112,7 +112,7 @@ class Listener:
         self.got: dict[str, list[bytes]] = {t: [] for t in topics}
         self.order: list[str] = []
         for t, ty in topics.items():
-            d = dict(qos[t], history="keep_last", depth=self.DEPTH)
+            d = dict(qos[t], history="keep_all", depth=self.DEPTH)   # as the recorder: no loss
             self.node.create_subscription(R.msg_class(ty), t, self._cb(t), RP.qos_profile(d),
                                           raw=True)
         self.ex = SingleThreadedExecutor(context=self.ctx)
