@@ -13,6 +13,7 @@ import sys
 from typing import Any, Optional, Sequence
 
 from . import params as P
+from .cliutil import domain_from_env, number
 from .contract import setup_environment
 
 EXAMPLES = {
@@ -94,34 +95,9 @@ def params_from_args(args: argparse.Namespace) -> P.WalkerParams:
     return P.WalkerParams.from_mapping(table_args(args))
 
 
-def _steps(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (0 to 10000000)") from None
-    if not 0 <= n <= 10_000_000:
-        raise argparse.ArgumentTypeError(f"{n} is outside 0 to 10000000")
-    return n
-
-
-def _step_size(text: str) -> float:
-    try:
-        h = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number in (0, 0.5]") from None
-    if not (math.isfinite(h) and 0.0 < h <= 0.5):
-        raise argparse.ArgumentTypeError(f"{text!r} is outside (0, 0.5]")
-    return h
-
-
-def _domain_id(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number (0 to 232)") from None
-    if not 0 <= n <= 232:
-        raise argparse.ArgumentTypeError(f"{n} is outside 0 to 232 (valid ROS 2 domain ids)")
-    return n
+_steps = number(int, 0, 10_000_000)           # steps, transients, kept iterates
+_step_size = number(float, 0.0, 0.5, low_open=True)   # integrator step, normalised time
+_domain_id = number(int, 0, 232)              # valid ROS 2 domain ids
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -344,12 +320,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         values.update(table_args(args))
         values.update(table_args(args, P.RunSettings))
         params, settings = split_values(values)
-        domain = args.domain_id
-        if domain is None:
-            env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
-            if not env.isdigit() or int(env) > 232:
-                raise RunError(f"ROS_DOMAIN_ID={env!r} is not accepted: a whole number 0 to 232")
-            domain = int(env)
+        domain = domain_from_env() if args.domain_id is None else args.domain_id
         report = run(params, settings, bag=args.bag, processes=args.processes, domain_id=domain,
                      progress=args.progress, compression=args.compression)
     except (RunError, ValueError) as exc:

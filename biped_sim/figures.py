@@ -806,14 +806,12 @@ def make_figures(out: str, steps: int = 300, *, keep_bags: Optional[str] = None,
 def cmd_figures(args) -> int:
     import matplotlib
     matplotlib.use("Agg")
-    domain = args.domain_id
-    if domain is None:
-        env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
-        if not env.isdigit() or int(env) > 232:
-            sys.stderr.write(f"biped-walk figures: error: ROS_DOMAIN_ID={env!r} is not accepted: "
-                             "a whole number 0 to 232\n")
-            return 2
-        domain = int(env)
+    from .cliutil import domain_from_env
+    try:
+        domain = domain_from_env() if args.domain_id is None else args.domain_id
+    except ValueError as exc:
+        sys.stderr.write(f"biped-walk figures: error: {exc}\n")
+        return 2
     only = [n.strip() for n in args.only.split(",") if n.strip()] if args.only else None
     if not (math.isfinite(args.publish_rate) and 0.0 < args.publish_rate <= 10_000.0):
         sys.stderr.write(f"biped-walk figures: error: --publish-rate {args.publish_rate!r} is not "

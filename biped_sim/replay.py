@@ -75,6 +75,7 @@ from typing import Any, Callable, Optional, Sequence
 
 from . import contract as C
 from .bag import BagError, iter_messages, open_bag
+from .cliutil import ProgressLine, domain_from_env, number
 
 NS = 1_000_000_000
 DEFAULT_CLOCK_HZ = 40.0          # rosbag2's --clock default
@@ -381,31 +382,20 @@ def format_report(r: ReplayReport) -> str:
     return "\n".join(lines)
 
 
-class _Progress:
+class _Progress(ProgressLine):
     def __init__(self, total_s: float, enabled: bool):
-        self.total_s, self.enabled, self.last, self.shown = max(total_s, 1e-9), enabled, 0.0, False
+        super().__init__(enabled)
+        self.total_s = max(total_s, 1e-9)
 
     def update(self, pos_s: float, n: int, paused: bool, waiting: str = "",
                force: bool = False) -> None:
-        now = time.monotonic()
-        if not self.enabled or (not force and now - self.last < 0.2):
+        if not self.due(force):
             return
-        self.last = now
-        frac = min(max(pos_s / self.total_s, 0.0), 1.0)
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
         state = waiting or ("[paused: SIGUSR1 or Enter resumes]" if paused else "")
-        sys.stderr.write(f"\rreplay [{bar}] {pos_s:8.3f}/{self.total_s:.3f} s  {n} msgs {state}"
-                         "\033[K")
-        sys.stderr.flush()
-        self.shown = True
-
-    def done(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.show(f"replay [{self.bar(pos_s / self.total_s)}] {pos_s:8.3f}/{self.total_s:.3f} s  "
+                  f"{n} msgs {state}", force=True)
 
 
-# -- replay ----------------------------------------------------------------------------------
 def _ros_args(remap: Sequence[str]) -> list[str]:
     args: list[str] = []
     for rule in remap:
@@ -837,36 +827,11 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
 
 # -- CLI -------------------------------------------------------------------------------------
 def _positive(name: str):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not a number > 0") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{text!r} is not accepted: a number > 0")
-        return v
-    parse.__name__ = name
-    return parse
+    return number(float, 0.0, low_open=True)
 
 
-def _nonneg(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number >= 0") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} is not accepted: a number >= 0")
-    return v
-
-
-def _count(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 0") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{n} is not accepted: a whole number >= 0")
-    return n
+_nonneg = number(float, 0.0)
+_count = number(int, 0)
 
 
 def _remap(text: str) -> str:
@@ -937,14 +902,11 @@ _PLAYBACK_ONLY = ("topics", "exclude_topics", "remap", "loop", "playback_duratio
 def cmd_replay(args: argparse.Namespace, table_args) -> int:
     """Run the ``replay`` subcommand; ``table_args(args)`` gives the given table flags."""
     prog = "biped-walk replay"
-    domain = args.domain_id
-    if domain is None:
-        env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
-        if not env.isdigit() or int(env) > 232:
-            sys.stderr.write(f"{prog}: error: ROS_DOMAIN_ID={env!r} is not accepted: a whole "
-                             "number 0 to 232\n")
-            return 2
-        domain = int(env)
+    try:
+        domain = domain_from_env() if args.domain_id is None else args.domain_id
+    except ValueError as exc:
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 2
     overrides = dict(table_args(args))
     if args.integrator_step is not None:
         overrides["integrator_step"] = args.integrator_step

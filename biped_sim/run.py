@@ -22,6 +22,7 @@ from typing import Any, Optional
 import yaml
 
 from . import contract as C
+from .cliutil import ProgressLine
 from . import params as P
 
 SIM_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
@@ -116,32 +117,19 @@ def check_bag_path(bag: str) -> str:
 
 
 # -- progress ----------------------------------------------------------------------------
-class Progress:
-    """A one-line progress bar on stderr (only on a terminal unless forced)."""
+class Progress(ProgressLine):
+    """The walk's progress bar: steps done of the total, and the rate."""
 
     def __init__(self, total: int, enabled: Optional[bool] = None) -> None:
+        super().__init__(enabled)
         self.total = max(total, 1)
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
         self.t0 = time.monotonic()
-        self.last = -1.0
-        self.shown = False
 
     def update(self, k: int, force: bool = False) -> None:
-        now = time.monotonic()
-        if not self.enabled or (not force and now - self.last < 0.2):
-            return
-        self.last = now
-        frac = min(k / self.total, 1.0)
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        rate = k / max(now - self.t0, 1e-9)
-        sys.stderr.write(f"\rwalking [{bar}] {k}/{self.total} steps  {rate:,.0f} steps/s ")
-        sys.stderr.flush()
-        self.shown = True
-
-    def done(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        if self.due(force):
+            rate = k / max(time.monotonic() - self.t0, 1e-9)
+            self.show(f"walking [{self.bar(k / self.total)}] {k}/{self.total} steps  "
+                      f"{rate:,.0f} steps/s", force=True)
 
 
 # -- running -----------------------------------------------------------------------------

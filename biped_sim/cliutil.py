@@ -1,0 +1,87 @@
+"""Small pieces every command-line tool of the package shares (no ROS, no numpy).
+
+- :class:`ProgressLine`: a throttled one-line progress display on stderr (on a terminal
+  unless forced);
+- :func:`number`: an argparse ``type`` for a ranged number with a one-line message;
+- :func:`domain_from_env`: ``ROS_DOMAIN_ID`` checked (0 to 232).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from typing import Callable, Optional
+
+
+class ProgressLine:
+    """``show(text)`` at most every ``interval`` seconds (``force`` to draw now); ``done()``."""
+
+    def __init__(self, enabled: Optional[bool] = None, interval: float = 0.2) -> None:
+        self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
+        self.interval = interval
+        self.last = -math.inf
+        self.shown = False
+
+    @staticmethod
+    def bar(frac: float, width: int = 30) -> str:
+        n = int(width * min(max(frac, 0.0), 1.0))
+        return "#" * n + "." * (width - n)
+
+    def due(self, force: bool = False) -> bool:
+        return self.enabled and (force or time.monotonic() - self.last >= self.interval)
+
+    def show(self, text: str, force: bool = False) -> None:
+        if not self.due(force):
+            return
+        self.last = time.monotonic()
+        sys.stderr.write("\r" + text + "\033[K")
+        sys.stderr.flush()
+        self.shown = True
+
+    def done(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self.shown = False
+
+
+def number(kind: type = float, low: Optional[float] = None, high: Optional[float] = None, *,
+           low_open: bool = False, high_open: bool = False) -> Callable[[str], float]:
+    """An argparse type: ``kind`` (int or float) in the range, else a one-line error."""
+    lo = "" if low is None else ("(" if low_open else "[") + f"{low:g}"
+    hi = "" if high is None else f"{high:g}" + (")" if high_open else "]")
+    if low is not None and high is not None:
+        accepted = f"{lo}, {hi}"
+    elif low is not None:
+        accepted = (">" if low_open else ">=") + f" {low:g}"
+    elif high is not None:
+        accepted = ("<" if high_open else "<=") + f" {high:g}"
+    else:
+        accepted = "any finite value"
+    noun = "a whole number" if kind is int else "a number"
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {noun} ({accepted})") from None
+        ok = math.isfinite(v)
+        if ok and low is not None:
+            ok = v > low if low_open else v >= low
+        if ok and high is not None:
+            ok = v < high if high_open else v <= high
+        if not ok:
+            raise argparse.ArgumentTypeError(f"{text!r} is not accepted: {noun} {accepted}")
+        return v
+    parse.__name__ = f"{noun} {accepted}"
+    return parse
+
+
+def domain_from_env() -> int:
+    """``ROS_DOMAIN_ID`` (default 0); ValueError with one line if it is not 0 to 232."""
+    env = os.environ.get("ROS_DOMAIN_ID", "0") or "0"
+    if not env.isdigit() or int(env) > 232:
+        raise ValueError(f"ROS_DOMAIN_ID={env!r} is not accepted: a whole number 0 to 232")
+    return int(env)
