@@ -434,3 +434,25 @@ def test_nodes_as_console_scripts(tmp_path):
     x, *_ = stride_from_bag(str(path), WalkerParams())
     np.testing.assert_allclose(x, reference(WalkerParams(torque_law="exact"), 20).x[:20], rtol=0,
                                atol=ROUND_TRIP, err_msg="x_k of the three-process walk")
+
+
+def test_sigkill_during_recording_is_recovered_and_analyze_says_so(tmp_path):
+    """A recorder killed with SIGKILL cannot finalize: the bag is read up to its last chunk."""
+    path = tmp_path / "killed.mcap"
+    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.cli", "run", "--domain-id", "9",
+                           "--steps", "1000000", "--law", "exact", "--bag", str(path)],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(9))
+    try:
+        assert _wait_for_file(path, 1_500_000), "no chunk was written"
+    finally:
+        pr.kill()
+        pr.wait()
+    r = subprocess.run([sys.executable, "-m", "biped_sim.cli", "analyze", str(path), "--json"],
+                       capture_output=True, text=True, env=_env(9), timeout=120)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["recovered"] is True and rep["recovery_note"], rep.get("recovery_note")
+    assert rep["steps"] > 10, rep["steps"]
+    ref = reference(WalkerParams(torque_law="exact"), rep["steps"])
+    np.testing.assert_allclose(rep["x"][:rep["steps"]], ref.x[:rep["steps"]], rtol=0,
+                               atol=ROUND_TRIP, err_msg="x_k of the recovered part")
