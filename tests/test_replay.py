@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -517,3 +518,19 @@ def test_cli_check_controller_exit_codes_and_json(linear_exact_bag):
     assert diff.returncode == 1, diff.stdout + diff.stderr
     assert "first difference: step 0 heel_impulse_cmd" in diff.stdout, diff.stdout
     assert "impulse_gain_a=118" in diff.stdout, diff.stdout
+
+
+REFERENCE_BAGS = sorted((Path(__file__).resolve().parents[1] / "bags").glob("*.mcap"))
+
+
+@pytest.mark.parametrize("bag", REFERENCE_BAGS, ids=[b.name for b in REFERENCE_BAGS])
+def test_controller_regression_on_the_reference_bags(bag):
+    """The committed bags of bags/: a live controller issues exactly the recorded commands."""
+    i = REFERENCE_BAGS.index(bag)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    r = subprocess.run([sys.executable, "-m", "biped_sim.cli", "replay", str(bag),
+                        "--check-controller", "--json", "--domain-id", str(105 + i)],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+    rep = json.loads(r.stdout)
+    assert rep["equal"] is True and rep["torque_checked"] >= rep["steps"] - 1 > 0, rep
