@@ -51,12 +51,20 @@ class ControllerNode(Node):
         self.impulse_pub = self.create_publisher(Vector3Stamped, C.HEEL_IMPULSE_CMD,
                                                  R.qos(C.HEEL_IMPULSE_CMD))
         self.diag_pub = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, R.qos(C.DIAGNOSTICS))
-        self.joint_sub = self.create_subscription(JointState, C.JOINT_STATES,
-                                                  self.joint_states_callback, R.qos(C.JOINT_STATES))
-        self.strike_sub = self.create_subscription(JointState, C.HEEL_STRIKE,
-                                                   self.heel_strike_callback, R.qos(C.HEEL_STRIKE))
         self.diag_sub = self.create_subscription(DiagnosticArray, C.DIAGNOSTICS,
                                                  self.diagnostics_callback, R.qos(C.DIAGNOSTICS))
+        # ``wait_for`` (e.g. [biped_recorder]): listen to the simulator only once those nodes'
+        # subscriptions are matched by our publishers (the writer side), so that over DDS no
+        # command is sent before a recorder can receive it; the simulator in turn waits for
+        # these subscriptions before step 0.
+        self.wait_for = [n for n in (self.declare_parameter("wait_for", [""]).value or []) if n]
+        self.joint_sub = self.strike_sub = None
+        if self.wait_for:
+            from rclpy.clock import Clock as RosClock, ClockType
+            self._ready_timer = self.create_timer(0.01, self._listen_when_ready,
+                                                  clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self._listen()
         self.torque_cmd = JointState(name=["hip"])
         self.impulse_cmd = Vector3Stamped()
         self.impulse_cmd.header.frame_id = "trailing_leg"
@@ -71,6 +79,18 @@ class ControllerNode(Node):
         self.get_logger().info(f"torque law {self.params.torque_law} on the "
                                f"{self.params.plant} model, a = {self.params.impulse_gain_a:g}, "
                                f"c = {self.params.impulse_offset_c:g}")
+
+    def _listen(self) -> None:
+        self.joint_sub = self.create_subscription(JointState, C.JOINT_STATES,
+                                                  self.joint_states_callback, R.qos(C.JOINT_STATES))
+        self.strike_sub = self.create_subscription(JointState, C.HEEL_STRIKE,
+                                                   self.heel_strike_callback, R.qos(C.HEEL_STRIKE))
+
+    def _listen_when_ready(self) -> None:
+        n = 1 + len(self.wait_for)                 # the simulator and the wait_for nodes
+        if all(p.get_subscription_count() >= n for p in (self.torque_pub, self.impulse_pub)):
+            self._ready_timer.cancel()
+            self._listen()
 
     def _configure(self, values: dict[str, Any]) -> None:
         self.params = R.table_values({k: values[k] for k in WALKER_FIELDS})
@@ -157,7 +177,8 @@ class ControllerNode(Node):
 
     def peer_gone(self) -> bool:
         """The simulator was seen and no longer publishes (it died): time to end."""
-        return self._saw_simulator and self.joint_sub.get_publisher_count() == 0
+        return self._saw_simulator and self.joint_sub is not None and \
+            self.joint_sub.get_publisher_count() == 0
 
 
 def main(args=None) -> int:

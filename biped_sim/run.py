@@ -205,7 +205,11 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
             from rclpy.parameter import Parameter
             sim_over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
         sim = SimulatorNode(context=ctx, parameter_overrides=sim_over)
-        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per_node[C.CONTROLLER_NODE]))
+        ctl_over = _overrides(per_node[C.CONTROLLER_NODE])
+        if recorder is not None:
+            from rclpy.parameter import Parameter
+            ctl_over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
+        ctl = ControllerNode(context=ctx, parameter_overrides=ctl_over)
         nodes += [sim, ctl]
         ex = R.make_executor(ctx)
         for n in nodes:
@@ -248,6 +252,7 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     per_node = node_parameters(params, settings)
     if bag is not None:
         per_node[C.SIMULATOR_NODE]["wait_for"] = [C.RECORDER_NODE]
+        per_node[C.CONTROLLER_NODE]["wait_for"] = [C.RECORDER_NODE]
     tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_run_", delete=False)
     with tmp:
         yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)

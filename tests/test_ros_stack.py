@@ -416,7 +416,8 @@ def test_nodes_as_console_scripts(tmp_path):
     env = _env(39)
     rec = subprocess.Popen([str(bin_dir / "biped-record"), "--bag", str(path), "--params-file", cfg],
                            env=env, stderr=subprocess.PIPE, text=True)
-    ctl = subprocess.Popen([str(bin_dir / "biped-controller"), "--ros-args", "--params-file", cfg],
+    ctl = subprocess.Popen([str(bin_dir / "biped-controller"), "--ros-args", "--params-file", cfg,
+                            "-p", "wait_for:=[biped_recorder]"],
                            env=env, stderr=subprocess.PIPE, text=True)
     sim = subprocess.run([str(bin_dir / "biped-sim"), "--ros-args", "--params-file", cfg,
                           "-p", "steps:=20", "-p", "wait_for:=[biped_recorder]"],
