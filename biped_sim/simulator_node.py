@@ -377,6 +377,9 @@ class SimulatorNode(Node):
         now = time.monotonic()
         if self.phase == "waiting":
             if self._peers_ready():
+                self.get_logger().info("controller" + (f" and {', '.join(self.wait_for)}"
+                                                       if self.wait_for else "")
+                                       + " matched: walking")
                 self.publish_status(OK, "walking", f"walking {self.settings.steps} steps")
                 self._begin_step()
             elif now > self.deadline:
