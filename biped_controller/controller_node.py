@@ -90,6 +90,7 @@ class ControllerNode(Node):
         n = 1 + len(self.wait_for)                 # the simulator and the wait_for nodes
         if all(p.get_subscription_count() >= n for p in (self.torque_pub, self.impulse_pub)):
             self._ready_timer.cancel()
+            self.get_logger().debug(f"publishers matched by {', '.join(self.wait_for)}: listening")
             self._listen()
 
     def _configure(self, values: dict[str, Any]) -> None:
@@ -170,7 +171,7 @@ class ControllerNode(Node):
                                        message=message, hardware_id="biped_walker", values=values)]
         self.diag_pub.publish(arr)
 
-    def flush(self, timeout: float = 2.0) -> bool:
+    def flush(self, timeout: float = 5.0) -> bool:
         from rclpy.duration import Duration
         return all(bool(p.wait_for_all_acked(Duration(seconds=timeout)))
                    for p in (self.torque_pub, self.impulse_pub, self.diag_pub))

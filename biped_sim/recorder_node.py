@@ -90,6 +90,7 @@ class RecorderNode(Node):
             for t in self._later:
                 self._subscribe(t)
             self._later = []
+            self.get_logger().debug("the controller's publishers matched: recording every topic")
         now = time.monotonic()
         if self.closed or now - self._last_drain < min_interval:
             return 0
