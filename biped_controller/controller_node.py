@@ -36,7 +36,6 @@ from . import laws  # noqa: E402
 FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
           "hip_mass", "foot_mass", "leg_length", "gravity", "integrator_step")
 WALKER_FIELDS = tuple(f for f in FIELDS if f != "integrator_step")
-_FINAL = ("done", "fell", "timeout", "stopped")
 
 
 class ControllerNode(Node):
@@ -141,7 +140,7 @@ class ControllerNode(Node):
 
     def diagnostics_callback(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
-            if st.name == C.SIMULATOR_NODE and any(kv.key == "state" and kv.value in _FINAL
+            if st.name == C.SIMULATOR_NODE and any(kv.key == "state" and kv.value in C.FINAL_STATES
                                                    for kv in st.values):
                 self.finish("done", "the simulator finished")
 

@@ -71,11 +71,11 @@ __all__ = ["AnalysisError", "Analysis", "analyze", "estimate_fixed_point", "peri
            "format_report", "plot", "cmd_analyze", "parse_joint_state", "parse_vector3_stamped",
            "parse_float64_multiarray", "parse_diagnostic_array", "PERIOD_TOL", "PERIOD_TAIL"]
 
-PARAMETERS_RECORD = "biped_walker/parameters"
+PARAMETERS_RECORD = C.PARAMETERS_RECORD
 RUN_RECORD = "biped_walker/run"
 PERIOD_TOL = 1e-6      # relative to max(1, max|x|), as biped-walk bifurcation's default --tol
 PERIOD_TAIL = 64       # x values examined for the period
-FINAL_STATES = ("done", "fell", "timeout", "stopped")
+FINAL_STATES = C.FINAL_STATES
 NS = 1_000_000_000
 
 
@@ -225,19 +225,11 @@ def bag_parameters(bag: Bag) -> tuple[P.WalkerParams, dict[str, Any]]:
         raise AnalysisError(f"{bag.path}: no '{PARAMETERS_RECORD}' metadata record, so the SI "
                             "values cannot be converted to the paper's units; accepted: bags "
                             "recorded by biped-walk run")
-    names = {s["name"]: s for s in P.specs(P.WalkerParams)}
+    names = {s["name"] for s in P.specs(P.WalkerParams)}
     walker: dict[str, Any] = {}
     other: dict[str, Any] = {}
-    for k, v in rec.items():
-        spec = names.get(k)
-        if spec is not None and isinstance(spec["default"], str):
-            val: Any = v
-        else:
-            try:
-                val = json.loads(v)
-            except (TypeError, ValueError):
-                val = v
-        (walker if spec is not None else other)[k] = val
+    for k, val in C.decode_parameters(rec).items():
+        (walker if k in names else other)[k] = val
     try:
         return P.WalkerParams.from_mapping(walker), other
     except (ValueError, TypeError) as exc:

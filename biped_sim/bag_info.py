@@ -11,7 +11,7 @@ from datetime import datetime, timezone
 
 from .bag import Bag, BagError, open_bag
 
-PARAMETERS_RECORD = "biped_walker/parameters"
+from .contract import PARAMETERS_RECORD
 
 
 def _iso(ns: int) -> str:

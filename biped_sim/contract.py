@@ -85,6 +85,35 @@ MARKERS = "walker_markers"
 DIAGNOSTICS = "diagnostics"
 
 JOINT_NAMES = ("stance_leg", "swing_leg")
+#: the ``state`` of a node's last diagnostics status: the run is over
+FINAL_STATES = ("done", "fell", "timeout", "stopped")
+#: MCAP metadata records of a bag made by the recorder
+PARAMETERS_RECORD = "biped_walker/parameters"
+RUN_RECORD = "biped_walker/run"
+
+
+def encode_parameters(values: dict) -> dict[str, str]:
+    """The ``biped_walker/parameters`` record: strings as they are, other values as JSON."""
+    import json
+    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+
+
+def decode_parameters(record: dict[str, str]) -> dict:
+    """Inverse of :func:`encode_parameters`; the table's string fields stay strings."""
+    import json
+    from .params import WalkerParams, RunSettings, specs
+    strings = {s["name"] for t in (WalkerParams, RunSettings) for s in specs(t)
+               if isinstance(s["default"], str)}
+    out = {}
+    for k, v in record.items():
+        if k in strings:
+            out[k] = v
+            continue
+        try:
+            out[k] = json.loads(v)
+        except (TypeError, ValueError):
+            out[k] = v
+    return out
 SUMMARY_FIELDS = ("k", "t_start", "x", "y", "tau", "u", "P", "theta0", "gamma0")
 SIMULATOR_NODE = "biped_simulator"
 CONTROLLER_NODE = "biped_controller"

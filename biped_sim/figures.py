@@ -174,12 +174,13 @@ def read_walk(path: str) -> Walk:
     from .bag import iter_messages, open_bag
 
     bag = open_bag(path)
-    meta = bag.metadata.get("biped_walker/parameters")
+    meta = bag.metadata.get(C.PARAMETERS_RECORD)
     if meta is None:
         raise FiguresError(f"{path}: no biped_walker/parameters metadata "
                            "(not a biped-walk run bag)")
     walker_names = {s["name"] for s in P.specs(P.WalkerParams)}
-    params = P.WalkerParams.from_mapping({k: v for k, v in meta.items() if k in walker_names})
+    decoded = C.decode_parameters(meta)
+    params = P.WalkerParams.from_mapping({k: v for k, v in decoded.items() if k in walker_names})
     settings = {k: v for k, v in meta.items() if k not in walker_names}
     units = Units.of(params)
     T = units.time
@@ -212,8 +213,7 @@ def read_walk(path: str) -> Walk:
             m = deserialize_message(data, DiagnosticArray)
             for st in m.status:
                 vals = {kv.key: kv.value for kv in st.values}
-                if st.name == C.SIMULATOR_NODE and vals.get("state") in ("done", "fell",
-                                                                          "timeout", "stopped"):
+                if st.name == C.SIMULATOR_NODE and vals.get("state") in C.FINAL_STATES:
                     final = (vals["state"], st.message, vals)
     rows.sort(key=lambda r: (r[0], _KIND_ORDER[r[1]]))
     if not any(r[1] == 0 for r in rows):

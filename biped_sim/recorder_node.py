@@ -19,7 +19,6 @@ SIGINT/SIGTERM (through :meth:`close`), an exception (the entrypoint's ``finally
 """
 from __future__ import annotations
 
-import json
 import time
 from typing import Any, Optional
 
@@ -33,7 +32,6 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 RECORD_DEPTH = 100_000      # history of the recorder's subscriptions: no loss in a burst
-_FINAL = ("done", "fell", "timeout", "stopped")
 
 
 def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by drain()
@@ -51,9 +49,7 @@ class RecorderNode(Node):
                                 custom_data={"recorded_by": "biped_walker recorder_node"})
         self.path = path
         if parameters:
-            self.writer.add_metadata("biped_walker/parameters",
-                                     {k: json.dumps(v) if not isinstance(v, str) else v
-                                      for k, v in parameters.items()})
+            self.writer.add_metadata(C.PARAMETERS_RECORD, C.encode_parameters(parameters))
         self.channels: dict[str, int] = {}
         self.counts: dict[str, int] = {t.name: 0 for t in C.topics()}
         # Two phases, so nothing the controller publishes is missed over DDS: the controller's
@@ -137,10 +133,10 @@ class RecorderNode(Node):
             msg = deserialize_message(data, DiagnosticArray)
             for st in msg.status:
                 vals = {kv.key: kv.value for kv in st.values}
-                if st.name == C.SIMULATOR_NODE and vals.get("state") in _FINAL:
+                if st.name == C.SIMULATOR_NODE and vals.get("state") in C.FINAL_STATES:
                     self.final = dict(vals, message=st.message)
                     self.final_at = time.monotonic()
-                elif st.name == C.CONTROLLER_NODE and vals.get("state") in _FINAL:
+                elif st.name == C.CONTROLLER_NODE and vals.get("state") in C.FINAL_STATES:
                     self.peer_finals[st.name] = vals
 
     # -- ending ------------------------------------------------------------------------
@@ -208,7 +204,7 @@ class RecorderNode(Node):
             run.update({"published " + t: str(n) for t, n in self.published_counts().items()})
         if note:
             run["recorder_note"] = note
-        self.writer.add_metadata("biped_walker/run", run)
+        self.writer.add_metadata(C.RUN_RECORD, run)
         self.writer.close()
 
 

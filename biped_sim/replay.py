@@ -631,14 +631,7 @@ def format_check(r: CheckReport) -> str:
 
 def bag_parameters(bag) -> dict[str, Any]:
     """The ``biped_walker/parameters`` record of a bag, values decoded (JSON or plain text)."""
-    rec = bag.metadata.get("biped_walker/parameters") or {}
-    out: dict[str, Any] = {}
-    for k, v in rec.items():
-        try:
-            out[k] = json.loads(v)
-        except (TypeError, ValueError):
-            out[k] = v
-    return out
+    return C.decode_parameters(bag.metadata.get(C.PARAMETERS_RECORD) or {})
 
 
 def _describe(topic: str, data: Optional[bytes]) -> Any:
