@@ -146,7 +146,7 @@ class ControllerNode(Node):
 
     def _report(self, reason: str, ns: int) -> None:
         arr = DiagnosticArray()
-        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        R.set_stamp(arr.header.stamp, ns)
         arr.status = [DiagnosticStatus(level=DiagnosticStatus.ERROR, name=self.get_name(),
                                        message=reason, hardware_id="biped_walker",
                                        values=[KeyValue(key="stamp_ns", value=str(ns))])]

@@ -4,7 +4,7 @@ The recorder is not spun by an executor: :meth:`drain` takes every waiting messa
 (serialized CDR, with its ``MessageInfo``) from each subscription directly, sorts the batch
 by receive time and writes it; the entrypoint calls it between spins, a standalone recorder
 in its own loop. (rclpy's EventsExecutor cannot deliver ``MessageInfo`` to a callback; this
-way receive and source times are exact, and the subscriptions' deep history holds a burst.)
+way receive and source times are exact, and the subscriptions' keep_all history holds a burst.)
 
 Serialized CDR bytes go to :class:`biped_sim.bag.BagWriter` with
 ``log_time`` = receive time and ``publish_time`` = the publisher's source time; each channel
@@ -31,7 +31,6 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-RECORD_DEPTH = 100_000      # history of the recorder's subscriptions: no loss in a burst
 
 
 def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by drain()
@@ -77,7 +76,7 @@ class RecorderNode(Node):
     def _subscribe(self, t) -> None:
         self.subs.append((t.name, self.create_subscription(
             R.msg_class(t.type), t.name, _never_called,
-            R.qos(t.name, depth=RECORD_DEPTH, keep_all=True),
+            R.qos(t.name, keep_all=True),
             raw=True)))
 
     def drain(self, min_interval: float = 0.0) -> int:

@@ -14,8 +14,7 @@ from typing import Any, Callable, Iterable, Optional, Sequence
 from . import contract as C
 from . import params as P
 
-contract_env = C.setup_environment
-contract_env()
+C.setup_environment()      # before rclpy is imported: loopback DDS, the wheels' share/
 
 import rclpy  # noqa: E402
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,  # noqa: E402
