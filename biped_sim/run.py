@@ -96,12 +96,19 @@ def split_values(values: dict[str, Any]) -> tuple[P.WalkerParams, P.RunSettings]
     return P.WalkerParams.from_mapping(walker), P.RunSettings.from_mapping(run)
 
 
-def node_parameters(params: P.WalkerParams, settings: P.RunSettings) -> dict[str, dict[str, Any]]:
-    """Each node's ROS parameters (what the params file of a ``--processes`` run holds)."""
+def node_parameters(params: P.WalkerParams, settings: P.RunSettings,
+                    recorder: bool = False) -> dict[str, dict[str, Any]]:
+    """Each node's ROS parameters (what the params file of a ``--processes`` run holds).
+
+    With ``recorder``, the simulator and the controller wait for the recorder (``wait_for``).
+    """
     w, r = params.as_dict(), settings.as_dict()
     sim = {k: w[k] for k in SIM_FIELDS} | r
     ctl = {k: w[k] for k in CTL_FIELDS} | {"integrator_step": r["integrator_step"],
                                            "use_sim_time": True}
+    if recorder:
+        sim["wait_for"] = [C.RECORDER_NODE]          # two lists: one would become a YAML
+        ctl["wait_for"] = [C.RECORDER_NODE]          # alias, which rcl does not parse
     return {C.SIMULATOR_NODE: sim, C.CONTROLLER_NODE: ctl}
 
 
@@ -197,19 +204,14 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
     recorder = None
     sim = ctl = None
     try:
-        per_node = node_parameters(params, settings)
-        sim_over = _overrides(per_node[C.SIMULATOR_NODE])
+        per_node = node_parameters(params, settings, recorder=bag is not None)
         if bag is not None:
             recorder = RecorderNode(bag, context=ctx, compression=compression,
                                     parameters=_parameters_record(params, settings, False, domain_id))
-            from rclpy.parameter import Parameter
-            sim_over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
-        sim = SimulatorNode(context=ctx, parameter_overrides=sim_over)
-        ctl_over = _overrides(per_node[C.CONTROLLER_NODE])
-        if recorder is not None:
-            from rclpy.parameter import Parameter
-            ctl_over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
-        ctl = ControllerNode(context=ctx, parameter_overrides=ctl_over)
+        sim = SimulatorNode(context=ctx,
+                            parameter_overrides=_overrides(per_node[C.SIMULATOR_NODE]))
+        ctl = ControllerNode(context=ctx,
+                             parameter_overrides=_overrides(per_node[C.CONTROLLER_NODE]))
         nodes += [sim, ctl]
         ex = R.make_executor(ctx)
         for n in nodes:
@@ -249,10 +251,14 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     from . import ros_common as R
     import rclpy
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
-    per_node = node_parameters(params, settings)
-    if bag is not None:
-        per_node[C.SIMULATOR_NODE]["wait_for"] = [C.RECORDER_NODE]
-        per_node[C.CONTROLLER_NODE]["wait_for"] = [C.RECORDER_NODE]
+    # Without --bag the recorder still runs, into a temporary file: it is how this process
+    # sees the walk (progress, the final statuses, the counts) across the process boundary.
+    scratch = None
+    if bag is None:
+        fd, scratch = tempfile.mkstemp(suffix=".mcap", prefix="biped_run_")
+        os.close(fd)
+        bag = scratch
+    per_node = node_parameters(params, settings, recorder=True)
     tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_run_", delete=False)
     with tmp:
         yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)
@@ -260,10 +266,9 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     recorder = None
     children: list[subprocess.Popen] = []
     try:
-        if bag is not None:
-            from .recorder_node import RecorderNode
-            recorder = RecorderNode(bag, context=ctx, compression=compression,
-                                    parameters=_parameters_record(params, settings, True, domain_id))
+        from .recorder_node import RecorderNode
+        recorder = RecorderNode(bag, context=ctx, compression=compression,
+                                parameters=_parameters_record(params, settings, True, domain_id))
         for module in ("biped_sim.simulator_node", "biped_controller.controller_node"):
             children.append(subprocess.Popen(
                 [sys.executable, "-m", module, "--ros-args", "--params-file", tmp.name,
@@ -326,6 +331,9 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
             recorder.destroy_node()
         rclpy.try_shutdown(context=ctx)
         os.unlink(tmp.name)
+        if scratch is not None:
+            os.unlink(scratch)
+            report.bag_note = None
 
 
 def _wait(done, timeout: float, poll: float = 0.005) -> bool:

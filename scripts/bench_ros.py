@@ -145,15 +145,10 @@ class FloorController(Node):
 
 def time_ros_walk(params, settings, bag_path=None, domain=DOMAIN):
     ctx = R.init_context([], domain)
-    per = node_parameters(params, settings)
+    per = node_parameters(params, settings, recorder=bool(bag_path))
     try:
-        over = _overrides(per[C.SIMULATOR_NODE])
-        rec = None
-        if bag_path:
-            rec = RecorderNode(bag_path, context=ctx)
-            from rclpy.parameter import Parameter
-            over.append(Parameter("wait_for", value=[C.RECORDER_NODE]))
-        sim = SimulatorNode(context=ctx, parameter_overrides=over)
+        rec = RecorderNode(bag_path, context=ctx) if bag_path else None
+        sim = SimulatorNode(context=ctx, parameter_overrides=_overrides(per[C.SIMULATOR_NODE]))
         ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[C.CONTROLLER_NODE]))
         ex = R.make_executor(ctx)
         ex.add_node(sim)

@@ -457,3 +457,11 @@ def test_sigkill_during_recording_is_recovered_and_analyze_says_so(tmp_path):
     ref = reference(WalkerParams(torque_law="exact"), rep["steps"])
     np.testing.assert_allclose(rep["x"][:rep["steps"]], ref.x[:rep["steps"]], rtol=0,
                                atol=ROUND_TRIP, err_msg="x_k of the recovered part")
+
+
+def test_processes_without_a_bag_reports_the_walk():
+    r = _run_cli(["--steps", "20", "--law", "exact", "--processes"], 8)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["state"] == "done" and rep["steps_walked"] == 20 and rep["bag"] is None, rep
+    assert rep["recorded"]["step_summary"] == 20, rep
