@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(PY) scripts/bench_core.py
 	$(PY) scripts/bench_ros.py
 	$(PY) scripts/bench_analysis.py
+	$(PY) scripts/bench_bag.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,14 +1,14 @@
 """ament_python package: biped_sim (plant side, bags, analysis) and biped_controller."""
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "biped_walker"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=["biped_sim", "biped_controller"],
+    packages=find_packages(include=["biped_sim", "biped_sim.*", "biped_controller"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -24,10 +24,10 @@ setup(
     python_requires=">=3.11",
     entry_points={
         "console_scripts": [
-            "biped-walk = biped_sim.cli:entry",
-            "biped-sim = biped_sim.simulator_node:main",
+            "biped-walk = biped_sim.app.cli.main:entry",
+            "biped-sim = biped_sim.ros.simulator_node:main",
             "biped-controller = biped_controller.controller_node:main",
-            "biped-record = biped_sim.recorder_node:main",
+            "biped-record = biped_sim.ros.recorder_node:main",
         ],
     },
 )

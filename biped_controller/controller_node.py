@@ -11,7 +11,7 @@ swing sample still queued from before the strike is older and is not taken for i
 - a heel strike with ``heel_impulse_cmd``: ``p = a (theta_dot^-)^2 + c`` (6),
 
 each stamped with the stamp of the message it answers. A law that cannot give a torque
-(:class:`~biped_sim.hybrid.StepInfeasible`) is reported on ``diagnostics`` with the reason
+(:class:`~biped_sim.model.hybrid.StepInfeasible`) is reported on ``diagnostics`` with the reason
 and answered with a NaN torque, which the simulator reports as the fall.
 """
 from __future__ import annotations
@@ -19,11 +19,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from biped_sim import contract as C
-from biped_sim import params as P
-from biped_sim import ros_common as R
-from biped_sim.hybrid import StepInfeasible
-from biped_sim.units import Units
+from biped_sim.bag import contract
+from biped_sim.ros import node_support
+from biped_sim.model.hybrid import StepInfeasible
+from biped_sim.model.units import Units
 
 from rclpy.node import Node  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
@@ -41,17 +40,17 @@ WALKER_FIELDS = tuple(f for f in FIELDS if f != "integrator_step")
 class ControllerNode(Node):
     """Hip torque (12) per step and heel impulse (6) per strike, from measured states."""
 
-    def __init__(self, *, context=None, parameter_overrides=None, name: str = C.CONTROLLER_NODE):
+    def __init__(self, *, context=None, parameter_overrides=None, name: str = contract.CONTROLLER_NODE):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
-        values = R.declare_table(self, FIELDS)
+        values = node_support.declare_table(self, FIELDS)
         self._configure(values)
-        R.live_update_validator(self, FIELDS, self._configure)
-        self.torque_pub = self.create_publisher(JointState, C.HIP_TORQUE_CMD, R.qos(C.HIP_TORQUE_CMD))
-        self.impulse_pub = self.create_publisher(Vector3Stamped, C.HEEL_IMPULSE_CMD,
-                                                 R.qos(C.HEEL_IMPULSE_CMD))
-        self.diag_pub = self.create_publisher(DiagnosticArray, C.DIAGNOSTICS, R.qos(C.DIAGNOSTICS))
-        self.diag_sub = self.create_subscription(DiagnosticArray, C.DIAGNOSTICS,
-                                                 self.diagnostics_callback, R.qos(C.DIAGNOSTICS))
+        node_support.live_update_validator(self, FIELDS, self._configure)
+        self.torque_pub = self.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD))
+        self.impulse_pub = self.create_publisher(Vector3Stamped, contract.HEEL_IMPULSE_CMD,
+                                                 node_support.qos(contract.HEEL_IMPULSE_CMD))
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, node_support.qos(contract.DIAGNOSTICS))
+        self.diag_sub = self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
+                                                 self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS))
         # ``wait_for`` (e.g. [biped_recorder]): listen to the simulator only once those nodes'
         # subscriptions are matched by our publishers (the writer side), so that over DDS no
         # command is sent before a recorder can receive it; the simulator in turn waits for
@@ -69,7 +68,7 @@ class ControllerNode(Node):
         self.impulse_cmd.header.frame_id = "trailing_leg"
         self.expect_step_start = True
         self.steps_commanded = 0
-        self.published = {C.HIP_TORQUE_CMD: 0, C.HEEL_IMPULSE_CMD: 0, C.DIAGNOSTICS: 0}
+        self.published = {contract.HIP_TORQUE_CMD: 0, contract.HEEL_IMPULSE_CMD: 0, contract.DIAGNOSTICS: 0}
         self.impulses_commanded = 0
         self.strike_ns = None
         self.finished = False
@@ -80,10 +79,10 @@ class ControllerNode(Node):
                                f"c = {self.params.impulse_offset_c:g}")
 
     def _listen(self) -> None:
-        self.joint_sub = self.create_subscription(JointState, C.JOINT_STATES,
-                                                  self.joint_states_callback, R.qos(C.JOINT_STATES))
-        self.strike_sub = self.create_subscription(JointState, C.HEEL_STRIKE,
-                                                   self.heel_strike_callback, R.qos(C.HEEL_STRIKE))
+        self.joint_sub = self.create_subscription(JointState, contract.JOINT_STATES,
+                                                  self.joint_states_callback, node_support.qos(contract.JOINT_STATES))
+        self.strike_sub = self.create_subscription(JointState, contract.HEEL_STRIKE,
+                                                   self.heel_strike_callback, node_support.qos(contract.HEEL_STRIKE))
 
     def _listen_when_ready(self) -> None:
         n = 1 + len(self.wait_for)                 # the simulator and the wait_for nodes
@@ -93,7 +92,7 @@ class ControllerNode(Node):
             self._listen()
 
     def _configure(self, values: dict[str, Any]) -> None:
-        self.params = R.table_values({k: values[k] for k in WALKER_FIELDS})
+        self.params = node_support.table_values({k: values[k] for k in WALKER_FIELDS})
         self.step = float(values["integrator_step"])
         self.units = Units.of(self.params)
         law = laws.torque_law(self.params.torque_law)
@@ -106,7 +105,7 @@ class ControllerNode(Node):
     def joint_states_callback(self, msg: JointState) -> None:
         if not self.expect_step_start or self.finished:
             return
-        ns = R.stamp_ns(msg.header.stamp)
+        ns = node_support.stamp_ns(msg.header.stamp)
         if self.strike_ns is not None and ns != self.strike_ns:
             return
         self.expect_step_start = False
@@ -125,7 +124,7 @@ class ControllerNode(Node):
         self.torque_cmd.effort = [u * self.units.torque]
         self.torque_pub.publish(self.torque_cmd)
         self.steps_commanded += 1
-        self.published[C.HIP_TORQUE_CMD] += 1
+        self.published[contract.HIP_TORQUE_CMD] += 1
 
     def heel_strike_callback(self, msg: JointState) -> None:
         theta_dot_minus = float(msg.velocity[0]) * self.units.time
@@ -134,24 +133,24 @@ class ControllerNode(Node):
         self.impulse_cmd.vector.x = p * self.units.impulse
         self.impulse_pub.publish(self.impulse_cmd)
         self.impulses_commanded += 1
-        self.published[C.HEEL_IMPULSE_CMD] += 1
-        self.strike_ns = R.stamp_ns(msg.header.stamp)
+        self.published[contract.HEEL_IMPULSE_CMD] += 1
+        self.strike_ns = node_support.stamp_ns(msg.header.stamp)
         self.expect_step_start = True
 
     def diagnostics_callback(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
-            if st.name == C.SIMULATOR_NODE and any(kv.key == "state" and kv.value in C.FINAL_STATES
+            if st.name == contract.SIMULATOR_NODE and any(kv.key == "state" and kv.value in contract.FINAL_STATES
                                                    for kv in st.values):
                 self.finish("done", "the simulator finished")
 
     def _report(self, reason: str, ns: int) -> None:
         arr = DiagnosticArray()
-        R.set_stamp(arr.header.stamp, ns)
+        node_support.set_stamp(arr.header.stamp, ns)
         arr.status = [DiagnosticStatus(level=DiagnosticStatus.ERROR, name=self.get_name(),
                                        message=reason, hardware_id="biped_walker",
                                        values=[KeyValue(key="stamp_ns", value=str(ns))])]
         self.diag_pub.publish(arr)
-        self.published[C.DIAGNOSTICS] += 1
+        self.published[contract.DIAGNOSTICS] += 1
 
     # -- ending ------------------------------------------------------------------------
     def stop(self, why: str) -> None:
@@ -162,7 +161,7 @@ class ControllerNode(Node):
         if self.finished:
             return
         self.finished = True
-        self.published[C.DIAGNOSTICS] += 1          # the final status counts itself
+        self.published[contract.DIAGNOSTICS] += 1          # the final status counts itself
         arr = DiagnosticArray()
         values = [KeyValue(key="state", value=state)]
         values += [KeyValue(key=f"published {t}", value=str(n)) for t, n in self.published.items()]
@@ -183,7 +182,7 @@ class ControllerNode(Node):
 
 def main(args=None) -> int:
     """Console script ``biped-controller`` (``ros2 run``-style, accepts ``--ros-args``)."""
-    return R.run_node(lambda ctx: ControllerNode(context=ctx), args, "biped-controller")
+    return node_support.run_node(lambda ctx: ControllerNode(context=ctx), args, "biped-controller")
 
 
 def entry() -> None:

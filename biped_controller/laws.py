@@ -21,11 +21,11 @@ from typing import Callable
 
 import numpy as np
 
-from biped_sim import integrator
-from biped_sim.hybrid import StepInfeasible
-from biped_sim.params import TORQUE_LAWS, WalkerParams
-from biped_sim.plants import linear_strike_time, plant_id
-from biped_sim.theory import step_time
+from biped_sim.model import integrator
+from biped_sim.model.hybrid import StepInfeasible
+from biped_sim.model.params import TORQUE_LAWS, WalkerParams
+from biped_sim.model.plants import linear_strike_time, plant_id
+from biped_sim.theory.closed_form import step_time
 
 
 def impulse(theta_dot_minus: float, params: WalkerParams) -> float:
@@ -64,7 +64,7 @@ def paper_torque(start: np.ndarray, params: WalkerParams) -> float:
 
 
 def linear_step_time(theta0: float, theta_dot0: float, beta: float) -> float:
-    """(11) generalised to any start state (:func:`biped_sim.plants.linear_strike_time`)."""
+    """(11) generalised to any start state (:func:`biped_sim.model.plants.linear_strike_time`)."""
     if 2.0 * theta0 + beta <= 0.0:
         raise StepInfeasible(f"theta0={theta0:.6g} starts on or past the strike surface")
     tau = linear_strike_time(theta0, theta_dot0, beta)

@@ -1,13 +1,13 @@
-"""Benchmark of ``biped-walk analyze`` (biped_sim.analysis) on a 10,000-step bag.
+"""Benchmark of ``biped-walk analyze`` (biped_sim.app.analysis) on a 10,000-step bag.
 
 Makes a linear+exact bag of 10,000 steps (and one of 1,000, for the memory comparison) through
-the ROS nodes (:func:`biped_sim.run.run`, publish_rate defaults) in a temporary directory, then
+the ROS nodes (:func:`biped_sim.app.run.run`, publish_rate defaults) in a temporary directory, then
 in one run measures, best of ``--repeat``:
 
 - the raw ``mcap`` reader: ``mcap.reader.make_reader(f).iter_messages()`` over the bag, no
   decoding, messages/s;
-- :func:`biped_sim.bag.iter_messages` over every message, messages/s;
-- the analysis: all messages of the bag / wall time of :func:`biped_sim.analysis.analyze`;
+- :func:`biped_sim.bag.reader.iter_messages` over every message, messages/s;
+- the analysis: all messages of the bag / wall time of :func:`biped_sim.app.analysis.analyze`;
 - CDR decoding of the bag's joint_states: the hand parser against
   ``rclpy.serialization.deserialize_message`` (why the hand parser);
 - memory: peak RSS growth (``VmHWM`` after minus before ``analyze``, each bag in a fresh
@@ -36,9 +36,9 @@ import json, sys, time
 def hwm():   # VmHWM: this process's peak RSS (ru_maxrss would include the forking parent's)
     with open("/proc/self/status") as f:
         return next(int(l.split()[1]) for l in f if l.startswith("VmHWM:"))
-from biped_sim import analysis
-from biped_sim.bag import open_bag
-import numpy, zstandard, biped_sim.theory, biped_sim.bifurcation   # imports before the baseline
+from biped_sim.app import analysis
+from biped_sim.bag.reader import open_bag
+import numpy, zstandard, biped_sim.theory.closed_form, biped_sim.theory.bifurcation   # imports before the baseline
 b = open_bag(sys.argv[1])
 before = hwm()
 t0 = time.perf_counter()
@@ -51,10 +51,10 @@ print(json.dumps(dict(before_kib=before, after_kib=after, growth_kib=after - bef
 
 
 def make_bag(path: str, steps: int, domain: int) -> float:
-    from biped_sim import params as P
-    from biped_sim.run import run
+    from biped_sim.model.params import RunSettings, WalkerParams
+    from biped_sim.app.run import run
     t0 = time.perf_counter()
-    rep = run(P.WalkerParams(torque_law="exact"), P.RunSettings(steps=steps), bag=path,
+    rep = run(WalkerParams(torque_law="exact"), RunSettings(steps=steps), bag=path,
               domain_id=domain, progress=False)
     if rep.state != "done" or rep.bag_note:
         raise SystemExit(f"run of {steps} steps: {rep.state} {rep.message} {rep.bag_note}")
@@ -81,8 +81,8 @@ def main() -> int:
 
     from mcap.reader import make_reader
 
-    from biped_sim import analysis
-    from biped_sim.bag import iter_messages, open_bag
+    from biped_sim.app import analysis
+    from biped_sim.bag.reader import iter_messages, open_bag
 
     tmp = None
     d = args.keep

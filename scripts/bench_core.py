@@ -6,9 +6,9 @@ taken from the period-1 fixed point ``(beta/2, x01, -beta/2, cos(beta) x01)`` (p
 beta = 0.4, a = 117, c = -5.5), measured side by side in one run:
 
 - ours:      the law of :mod:`biped_controller.laws` + the compiled DOP853 kernel
-             :func:`biped_sim.integrator.strike` (closed form (10) on the linear plant, the compiled DOP853 kernel otherwise) + impulse (6) + impact map (5);
+             :func:`biped_sim.model.integrator.strike` (closed form (10) on the linear plant, the compiled DOP853 kernel otherwise) + impulse (6) + impact map (5);
 - baseline:  the same law formula (paper, measured) or ``scipy.optimize.brentq`` on u (exact)
-             around ``scipy.integrate.solve_ivp(method="DOP853")`` with ``biped_sim.plants.rhs``
+             around ``scipy.integrate.solve_ivp(method="DOP853")`` with ``biped_sim.model.plants.rhs``
              and a terminal event on ``2 theta + beta = 0``; rtol = atol and the brentq xtol
              are tightened (determined empirically in this run, and printed) until the strike
              state is within 1e-10 of the reference;
@@ -51,8 +51,9 @@ import scipy  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
 
-from biped_sim import hybrid, integrator, plants, theory  # noqa: E402
-from biped_sim.params import PLANTS, TORQUE_LAWS, WalkerParams  # noqa: E402
+from biped_sim.model import hybrid, integrator, plants
+from biped_sim.theory import closed_form
+from biped_sim.model.params import PLANTS, TORQUE_LAWS, WalkerParams
 from biped_controller import laws  # noqa: E402
 _T_IMPORT = time.perf_counter() - _T_IMPORT0
 
@@ -72,7 +73,7 @@ T_MAX = integrator.DEFAULT_T_MAX
 
 # --------------------------------------------------------------------------- the three steps
 def our_step(law: Callable, params: WalkerParams, pid: int, beta: float, s: np.ndarray):
-    """What one iteration of :func:`biped_sim.hybrid.walk` does (less its bookkeeping)."""
+    """What one iteration of :func:`biped_sim.model.hybrid.walk` does (less its bookkeeping)."""
     u = float(law(s, params))
     status, tau, y = integrator.strike(pid, s, u, beta)
     p = laws.impulse(float(y[1]), params)
@@ -139,7 +140,7 @@ def closed_form_step(params: WalkerParams, s: np.ndarray):
     """The paper's closed-form step on the linear plant: (11), (12), (10), (6), (5)."""
     beta = params.strike_angle
     th0, thd0, ga0, gad0 = s.tolist()
-    tau = theory.step_time(thd0, beta)                                        # (11)
+    tau = closed_form.step_time(thd0, beta)                                        # (11)
     c, sn = math.cos(tau), math.sin(tau)
     u = (0.75 * beta * (c + 1.0) - (gad0 - 0.5 * thd0) * sn) / (1.0 - c)    # (12)
     ep, em = math.exp(tau), math.exp(-tau)
@@ -207,7 +208,7 @@ def cold_compile() -> dict:
         "import json, time\n"
         "t0 = time.perf_counter()\n"
         "import numpy as np\n"
-        "from biped_sim import integrator\n"
+        "from biped_sim.model import integrator\n"
         "t1 = time.perf_counter()\n"
         "s = np.array([0.2, -0.2083247156166392, -0.2, -0.19187977])\n"
         "integrator.swing_to_strike(0, s, 0.012, 0.4)\n"
@@ -254,7 +255,7 @@ def main(argv=None) -> int:
     t_run0 = time.perf_counter()
     base_params = WalkerParams()
     beta = base_params.strike_angle
-    x01 = theory.fixed_points(base_params)[0]
+    x01 = closed_form.fixed_points(base_params)[0]
     s0 = hybrid.initial_state(base_params, x01)
     print(f"bench_core: one step from the period-1 fixed point x01 = {x01!r} "
           f"(beta={beta}, a={base_params.impulse_gain_a}, c={base_params.impulse_offset_c})")
@@ -301,7 +302,7 @@ def main(argv=None) -> int:
         else:
             c["u_ref"] = float(c["fn"](s0, params))   # closed-form law: exact u (linear: exact law)
         if plant == "linear":
-            tau_ref = theory.step_time(float(s0[1]), beta)
+            tau_ref = closed_form.step_time(float(s0[1]), beta)
             c["ref"] = linear_closed_form_state(s0, c["u_ref"], tau_ref)
             c["tau_ref"] = tau_ref
         else:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of the ROS 2 walk against its parts, measured side by side in one run.
 
-- reference: the core's reference walker (biped_sim.hybrid.walk), no middleware;
+- reference: the core's reference walker (biped_sim.model.hybrid.walk), no middleware;
 - floor: the middleware alone: two nodes exchanging the same request/reply pairs and
   publishing the same number of messages of the same types and QoS per step, with prebuilt
   messages and no simulation (the floor controller deserializes every joint state, as the
@@ -27,20 +27,20 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from biped_sim import contract as C  # noqa: E402
+from biped_sim.bag import contract
 
-C.setup_environment()
+contract.setup_environment()
 
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from biped_sim import bag as B  # noqa: E402
-from biped_sim import hybrid  # noqa: E402
-from biped_sim import ros_common as R  # noqa: E402
-from biped_sim.params import RunSettings, WalkerParams  # noqa: E402
-from biped_sim.recorder_node import RecorderNode  # noqa: E402
-from biped_sim.run import node_parameters, run, _overrides  # noqa: E402
-from biped_sim.simulator_node import SimulatorNode  # noqa: E402
+from biped_sim.bag.reader import iter_messages
+from biped_sim.model import hybrid
+from biped_sim.ros import node_support
+from biped_sim.model.params import RunSettings, WalkerParams
+from biped_sim.ros.recorder_node import RecorderNode
+from biped_sim.app.run import node_parameters, run, _overrides
+from biped_sim.ros.simulator_node import SimulatorNode
 from biped_controller import laws  # noqa: E402
 from biped_controller.controller_node import ControllerNode  # noqa: E402
 
@@ -64,18 +64,18 @@ class FloorSim(Node):
 
     def __init__(self, ctx, counts: dict[str, int], steps: int, template_markers: MarkerArray):
         super().__init__("floor_sim", context=ctx)
-        self.pubs = {t: self.create_publisher(R.msg_class(C.topic(t).type), t, R.qos(t))
-                     for t in (C.JOINT_STATES, C.CLOCK, C.HEEL_STRIKE, C.STEP_SUMMARY, C.MARKERS,
-                               C.DIAGNOSTICS)}
-        self.create_subscription(JointState, C.HIP_TORQUE_CMD, self.torque_callback,
-                                 R.qos(C.HIP_TORQUE_CMD))
-        self.create_subscription(Vector3Stamped, C.HEEL_IMPULSE_CMD, self.impulse_callback,
-                                 R.qos(C.HEEL_IMPULSE_CMD))
+        self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type), t, node_support.qos(t))
+                     for t in (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY, contract.MARKERS,
+                               contract.DIAGNOSTICS)}
+        self.create_subscription(JointState, contract.HIP_TORQUE_CMD, self.torque_callback,
+                                 node_support.qos(contract.HIP_TORQUE_CMD))
+        self.create_subscription(Vector3Stamped, contract.HEEL_IMPULSE_CMD, self.impulse_callback,
+                                 node_support.qos(contract.HEEL_IMPULSE_CMD))
         self.steps = steps
         self.k = 0
         # per-step message budget (the swing samples; step starts and strikes are separate)
-        self.samples = (counts[C.JOINT_STATES] - (steps + 1)) / steps
-        self.markers_per = (counts[C.MARKERS] - (steps + 1)) / steps
+        self.samples = (counts[contract.JOINT_STATES] - (steps + 1)) / steps
+        self.markers_per = (counts[contract.MARKERS] - (steps + 1)) / steps
         self.sent_samples = 0
         self.sent_markers = 0
         self.js_start = JointState(name=["stance_leg", "swing_leg"], position=[0.2, -0.2],
@@ -92,28 +92,28 @@ class FloorSim(Node):
 
     def _step_start(self):
         self.js_start.header.stamp.sec = self.k
-        self.pubs[C.CLOCK].publish(self.clock)
-        self.pubs[C.JOINT_STATES].publish(self.js_start)
-        self.pubs[C.MARKERS].publish(self.markers)
+        self.pubs[contract.CLOCK].publish(self.clock)
+        self.pubs[contract.JOINT_STATES].publish(self.js_start)
+        self.pubs[contract.MARKERS].publish(self.markers)
         if self.k >= self.steps:
-            self.pubs[C.DIAGNOSTICS].publish(DiagnosticArray())
+            self.pubs[contract.DIAGNOSTICS].publish(DiagnosticArray())
             self.finished = True
 
     def torque_callback(self, msg):
         target = round(self.samples * (self.k + 1))
         while self.sent_samples < target:
-            self.pubs[C.CLOCK].publish(self.clock)
-            self.pubs[C.JOINT_STATES].publish(self.js)
+            self.pubs[contract.CLOCK].publish(self.clock)
+            self.pubs[contract.JOINT_STATES].publish(self.js)
             self.sent_samples += 1
         target = round(self.markers_per * (self.k + 1))
         while self.sent_markers < target:
-            self.pubs[C.MARKERS].publish(self.markers)
+            self.pubs[contract.MARKERS].publish(self.markers)
             self.sent_markers += 1
-        self.pubs[C.CLOCK].publish(self.clock)
-        self.pubs[C.HEEL_STRIKE].publish(self.js)
+        self.pubs[contract.CLOCK].publish(self.clock)
+        self.pubs[contract.HEEL_STRIKE].publish(self.js)
 
     def impulse_callback(self, msg):
-        self.pubs[C.STEP_SUMMARY].publish(self.summary)
+        self.pubs[contract.STEP_SUMMARY].publish(self.summary)
         self.k += 1
         self._step_start()
 
@@ -126,10 +126,10 @@ class FloorController(Node):
         # use_sim_time as the real controller: its TimeSource takes every /clock message
         super().__init__("floor_controller", context=ctx,
                          parameter_overrides=[Parameter("use_sim_time", value=True)])
-        self.tp = self.create_publisher(JointState, C.HIP_TORQUE_CMD, R.qos(C.HIP_TORQUE_CMD))
-        self.ip = self.create_publisher(Vector3Stamped, C.HEEL_IMPULSE_CMD, R.qos(C.HEEL_IMPULSE_CMD))
-        self.create_subscription(JointState, C.JOINT_STATES, self.js_callback, R.qos(C.JOINT_STATES))
-        self.create_subscription(JointState, C.HEEL_STRIKE, self.strike_callback, R.qos(C.HEEL_STRIKE))
+        self.tp = self.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD))
+        self.ip = self.create_publisher(Vector3Stamped, contract.HEEL_IMPULSE_CMD, node_support.qos(contract.HEEL_IMPULSE_CMD))
+        self.create_subscription(JointState, contract.JOINT_STATES, self.js_callback, node_support.qos(contract.JOINT_STATES))
+        self.create_subscription(JointState, contract.HEEL_STRIKE, self.strike_callback, node_support.qos(contract.HEEL_STRIKE))
         self.torque = JointState(name=["hip"], effort=[1.0])
         self.impulse = Vector3Stamped()
 
@@ -144,24 +144,24 @@ class FloorController(Node):
 
 
 def time_ros_walk(params, settings, bag_path=None, domain=DOMAIN):
-    ctx = R.init_context([], domain)
+    ctx = node_support.init_context([], domain)
     per = node_parameters(params, settings, recorder=bool(bag_path))
     try:
         rec = RecorderNode(bag_path, context=ctx) if bag_path else None
-        sim = SimulatorNode(context=ctx, parameter_overrides=_overrides(per[C.SIMULATOR_NODE]))
-        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[C.CONTROLLER_NODE]))
-        ex = R.make_executor(ctx)
+        sim = SimulatorNode(context=ctx, parameter_overrides=_overrides(per[contract.SIMULATOR_NODE]))
+        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[contract.CONTROLLER_NODE]))
+        ex = node_support.make_executor(ctx)
         ex.add_node(sim)
         ex.add_node(ctl)
         # startup (discovery) excluded: wait until the simulator starts walking
-        R.spin_until(ex, lambda: sim.phase != "waiting", poll=0.01,
+        node_support.spin_until(ex, lambda: sim.phase != "waiting", poll=0.01,
                      tick=(rec.drain if rec else None))
         t0 = time.perf_counter()
         if rec:
-            R.spin_until(ex, lambda: sim.finished and rec.poll(), poll=0.05,
+            node_support.spin_until(ex, lambda: sim.finished and rec.poll(), poll=0.05,
                          tick=lambda: rec.drain(0.01))
         else:
-            R.spin_until(ex, lambda: sim.finished, poll=0.05)
+            node_support.spin_until(ex, lambda: sim.finished, poll=0.05)
         wall = time.perf_counter() - t0
         counts = dict(sim.published)
         sim_s = sim.t_n * sim.units.time
@@ -176,24 +176,24 @@ def time_ros_walk(params, settings, bag_path=None, domain=DOMAIN):
 
 
 def time_floor(counts, steps, markers, bag_path=None, domain=DOMAIN + 1):
-    ctx = R.init_context([], domain)
+    ctx = node_support.init_context([], domain)
     try:
         fs = FloorSim(ctx, counts, steps, markers)
         fc = FloorController(ctx)
         rec = RecorderNode(bag_path, context=ctx) if bag_path else None
-        ex = R.make_executor(ctx)
+        ex = node_support.make_executor(ctx)
         ex.add_node(fs)
         ex.add_node(fc)
 
         def ready():
             if rec:
                 rec.drain()
-            return all(p.get_subscription_count() >= (1 if t in (C.JOINT_STATES, C.HEEL_STRIKE) else 0)
+            return all(p.get_subscription_count() >= (1 if t in (contract.JOINT_STATES, contract.HEEL_STRIKE) else 0)
                        + (1 if rec else 0) for t, p in fs.pubs.items())
-        R.spin_until(ex, ready, poll=0.01)
+        node_support.spin_until(ex, ready, poll=0.01)
         t0 = time.perf_counter()
         fs.start()
-        R.spin_until(ex, lambda: fs.finished, poll=0.05, tick=(lambda: rec.drain(0.01)) if rec else None)
+        node_support.spin_until(ex, lambda: fs.finished, poll=0.05, tick=(lambda: rec.drain(0.01)) if rec else None)
         if rec:
             while rec.drain():
                 pass
@@ -220,9 +220,9 @@ def processes_rate(params, settings, tmp):
     path = os.path.join(tmp, "proc.mcap")
     t0 = time.perf_counter()
     rep = run(params, settings, bag=path, processes=True, domain_id=DOMAIN + 2, progress=False,
-              stop=R.StopFlag())
+              stop=node_support.StopFlag())
     total = time.perf_counter() - t0
-    times = [log for topic, _t, log, _p, _d in B.iter_messages(path, ["/step_summary"])]
+    times = [log for topic, _t, log, _p, _d in iter_messages(path, ["/step_summary"])]
     walk = (times[-1] - times[0]) / 1e9 if len(times) > 1 else float("nan")
     return rep, total, walk, len(times)
 
@@ -230,13 +230,13 @@ def processes_rate(params, settings, tmp):
 def memory_run(params, steps, every):
     """RSS along a long one-process walk (no bag), sampled every ``every`` steps."""
     settings = RunSettings(steps=steps)
-    ctx = R.init_context([], DOMAIN + 3)
+    ctx = node_support.init_context([], DOMAIN + 3)
     per = node_parameters(params, settings)
     samples = []
     try:
-        sim = SimulatorNode(context=ctx, parameter_overrides=_overrides(per[C.SIMULATOR_NODE]))
-        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[C.CONTROLLER_NODE]))
-        ex = R.make_executor(ctx)
+        sim = SimulatorNode(context=ctx, parameter_overrides=_overrides(per[contract.SIMULATOR_NODE]))
+        ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per[contract.CONTROLLER_NODE]))
+        ex = node_support.make_executor(ctx)
         ex.add_node(sim)
         ex.add_node(ctl)
         t0 = time.perf_counter()
@@ -245,7 +245,7 @@ def memory_run(params, steps, every):
             if sim.k >= len(samples) * every:
                 samples.append((sim.k, rss_mb(), time.perf_counter() - t0))
                 sys.stderr.write(f"\r  memory run: step {sim.k}/{steps}, RSS {samples[-1][1]:.1f} MB ")
-        R.spin_until(ex, lambda: sim.finished, poll=0.05, tick=tick)
+        node_support.spin_until(ex, lambda: sim.finished, poll=0.05, tick=tick)
         samples.append((sim.k, rss_mb(), time.perf_counter() - t0))
         sys.stderr.write("\n")
         for n in (sim, ctl):

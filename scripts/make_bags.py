@@ -21,10 +21,11 @@ sys.path.insert(0, ROOT)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
-from biped_sim import run as R  # noqa: E402
-from biped_sim.figures import read_walk  # noqa: E402
-from biped_sim.theory import period2_points  # noqa: E402
-from biped_sim.params import WalkerParams  # noqa: E402
+from biped_sim.app import run
+from biped_sim.model.params_file import read_params_file, split_values
+from biped_sim.app.figures import read_walk
+from biped_sim.theory.closed_form import period2_points  # noqa: E402
+from biped_sim.model.params import WalkerParams
 
 MAX_BYTES = 2_000_000
 RATES = dict(publish_rate=30.0, marker_rate=5.0)
@@ -76,13 +77,13 @@ def main() -> int:
     failed = False
     for i, (name, pfile, over, expected, what) in enumerate(BAGS):
         domain = args.domain_id + i
-        values = R.read_params_file(os.path.join(ROOT, pfile))
+        values = read_params_file(os.path.join(ROOT, pfile))
         values.update(RATES)
         values.update(over)
-        params, settings = R.split_values(values)
+        params, settings = split_values(values)
         final = os.path.join(args.out, name)
         tmp = final[:-len(".mcap")] + ".tmp.mcap"
-        report = R.run(params, settings, bag=tmp, domain_id=domain, progress=False)
+        report = run.run(params, settings, bag=tmp, domain_id=domain, progress=False)
         w = read_walk(tmp)
         size = os.path.getsize(tmp)
         ok = w.outcome == expected and size < MAX_BYTES
@@ -111,7 +112,7 @@ def write_readme(path: str, rows) -> None:
         f"{RATES['marker_rate']:g} Hz sim time.",
         "The message contents are deterministic; log times (wall-clock receive times) and the",
         "`command`/`domain_id` metadata are not. Read them with `biped-walk info BAG`,",
-        "`biped-walk analyze BAG`, `biped_sim.bag.open_bag` / `iter_messages`, or Foxglove.",
+        "`biped-walk analyze BAG`, `biped_sim.bag.reader.open_bag` / `iter_messages`, or Foxglove.",
         "",
         "The outcome column is checked against the bags by `tests/test_figures.py`.",
         "",

@@ -19,9 +19,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from biped_controller.laws import impulse, torque_law  # noqa: E402
-from biped_sim.hybrid import walk  # noqa: E402
-from biped_sim.params import WalkerParams  # noqa: E402
-from biped_sim.theory import feasible_a_range, fixed_points, period2_points, theory  # noqa: E402
+from biped_sim.model.hybrid import walk
+from biped_sim.model.params import WalkerParams
+from biped_sim.theory.closed_form import feasible_a_range, fixed_points, period2_points, theory  # noqa: E402
 
 
 def _attractor(p: WalkerParams, a: float, n_skip: int = 1000, n_keep: int = 200) -> np.ndarray:

@@ -1,8 +1,8 @@
-"""biped_sim.analysis: the stride map rebuilt from a bag equals the reference walker's walk.
+"""biped_sim.app.analysis: the stride map rebuilt from a bag equals the reference walker's walk.
 
-Bags are made in-process by :func:`biped_sim.run.run` (simulator, controller and recorder nodes
+Bags are made in-process by :func:`biped_sim.app.run.run` (simulator, controller and recorder nodes
 over DDS, each bag on its own ROS domain id 40-49). The oracle is
-:func:`biped_sim.hybrid.walk` with the same parameters and laws.
+:func:`biped_sim.model.hybrid.walk` with the same parameters and laws.
 
 Tolerances and where they come from:
 
@@ -35,28 +35,31 @@ import numpy as np
 import pytest
 
 from biped_controller import laws
-from biped_sim import analysis as A
-from biped_sim import params as P
-from biped_sim.bag import BagError, BagWriter, open_bag, qos_profiles_yaml, iter_messages
-from biped_sim.hybrid import walk
+from biped_sim.app import analysis
+from biped_sim.model.params import RunSettings, WalkerParams
+from biped_sim.bag.format import BagError
+from biped_sim.bag.writer import BagWriter
+from biped_sim.bag.reader import open_bag, iter_messages
+from biped_sim.bag.qos import qos_profiles_yaml
+from biped_sim.model.hybrid import walk
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 VALUES_TOL = 1e-12
 
 
-def _tau_tol(params: P.WalkerParams) -> float:
+def _tau_tol(params: WalkerParams) -> float:
     return 1e-9 / params.time_scale + 1e-12
 
 
 def _make(tmp_path_factory, name: str, domain: int, steps: int, **walker):
-    from biped_sim.run import run
-    params = P.WalkerParams(**walker)
+    from biped_sim.app.run import run
+    params = WalkerParams(**walker)
     path = str(tmp_path_factory.mktemp(name) / f"{name}.mcap")
-    report = run(params, P.RunSettings(steps=steps), bag=path, domain_id=domain, progress=False)
+    report = run(params, RunSettings(steps=steps), bag=path, domain_id=domain, progress=False)
     assert report.bag_note is None, f"{name}: recorder note {report.bag_note}"
     ref = walk(params, laws.torque_law(params.torque_law), laws.impulse, steps)
     return dict(path=path, params=params, report=report, ref=ref, steps=steps,
-                result=A.analyze(path))
+                result=analysis.analyze(path))
 
 
 @pytest.fixture(scope="module")
@@ -241,23 +244,23 @@ def test_period_one_converging_at_a117_not_mistaken_for_period_two(request, name
 
 
 def test_period_of_synthetic_orbits():
-    from biped_sim.theory import stride_map
-    q = P.WalkerParams(impulse_gain_a=119.75)
+    from biped_sim.theory.closed_form import stride_map
+    q = WalkerParams(impulse_gain_a=119.75)
     x = [-0.21]
     for _ in range(20000):
         x.append(stride_map(x[-1], q))
-    per = A.period_of(x)
+    per = analysis.period_of(x)
     assert per["period"] == 2 and per["status"] == "settled", per
-    from biped_sim.theory import period2_points
+    from biped_sim.theory.closed_form import period2_points
     x03, x04 = period2_points(q)
     assert np.allclose(per["points"], sorted([x03, x04]), atol=1e-9), (per["points"], x03, x04)
     rng = np.random.default_rng(1)
-    assert A.period_of(rng.uniform(-0.21, -0.20, 100))["period"] == "aperiodic"
-    assert A.period_of([-0.2] * 10)["period"] == 1
+    assert analysis.period_of(rng.uniform(-0.21, -0.20, 100))["period"] == "aperiodic"
+    assert analysis.period_of([-0.2] * 10)["period"] == 1
 
 
 def test_fit_on_a_constant_orbit_says_why():
-    fit = A.estimate_fixed_point([-0.2083] * 30)
+    fit = analysis.estimate_fixed_point([-0.2083] * 30)
     assert fit["multiplier"] is None and fit["fixed_point"] == -0.2083, fit
     assert "constant" in fit["method"], fit
 
@@ -266,29 +269,29 @@ def test_fit_on_a_constant_orbit_says_why():
 
 def test_hand_parser_equals_rclpy_deserialize(lin117):
     from rclpy.serialization import deserialize_message
-    from biped_sim import ros_common as R
+    from biped_sim.ros import node_support
     seen = set()
     for topic, type_name, _log, _pub, data in iter_messages(open_bag(lin117["path"])):
         key = (topic, len(data))
         if key in seen or topic in ("/clock", "/walker_markers"):
             continue
         seen.add(key)
-        msg = deserialize_message(data, R.msg_class(type_name))
+        msg = deserialize_message(data, node_support.msg_class(type_name))
         if type_name == "sensor_msgs/msg/JointState":
-            st, pos, vel, eff = A.parse_joint_state(data)
+            st, pos, vel, eff = analysis.parse_joint_state(data)
             assert (pos, vel, eff) == (tuple(msg.position), tuple(msg.velocity),
                                        tuple(msg.effort)), topic
-            assert st == R.stamp_ns(msg.header.stamp), topic
+            assert st == node_support.stamp_ns(msg.header.stamp), topic
         elif type_name == "geometry_msgs/msg/Vector3Stamped":
-            st, x, y, z = A.parse_vector3_stamped(data)
-            assert (st, x, y, z) == (R.stamp_ns(msg.header.stamp), msg.vector.x, msg.vector.y,
+            st, x, y, z = analysis.parse_vector3_stamped(data)
+            assert (st, x, y, z) == (node_support.stamp_ns(msg.header.stamp), msg.vector.x, msg.vector.y,
                                      msg.vector.z)
         elif type_name == "std_msgs/msg/Float64MultiArray":
-            labels, vals = A.parse_float64_multiarray(data)
+            labels, vals = analysis.parse_float64_multiarray(data)
             assert labels == [d.label for d in msg.layout.dim] and vals == tuple(msg.data)
         elif type_name == "diagnostic_msgs/msg/DiagnosticArray":
-            st, statuses = A.parse_diagnostic_array(data)
-            assert st == R.stamp_ns(msg.header.stamp)
+            st, statuses = analysis.parse_diagnostic_array(data)
+            assert st == node_support.stamp_ns(msg.header.stamp)
             assert [(s["level"], s["name"], s["message"], s["hardware_id"], s["values"])
                     for s in statuses] == [
                 (m.level[0], m.name, m.message, m.hardware_id,
@@ -305,7 +308,7 @@ def test_truncated_bag_is_analysed_as_far_as_written(lin117, tmp_path):
         data = f.read()
     with open(cut, "wb") as f:
         f.write(data[:len(data) // 2])
-    a = A.analyze(cut)
+    a = analysis.analyze(cut)
     assert a.recovered and "truncated at byte" in a.recovery_note, a.recovery_note
     n = a.steps
     assert 0 < n < lin117["steps"], f"{n} steps from half the file"
@@ -324,7 +327,7 @@ def test_truncated_bag_is_analysed_as_far_as_written(lin117, tmp_path):
 
 def _cli(*args):
     env = dict(os.environ, PYTHONPATH=ROOT)
-    return subprocess.run([sys.executable, "-m", "biped_sim.cli", *args], cwd=ROOT, env=env,
+    return subprocess.run([sys.executable, "-m", "biped_sim.app.cli", *args], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -375,12 +378,12 @@ def test_bad_bag_is_one_line_and_exit_2(tmp_path, kind, words):
     assert len(lines) == 1 and "Traceback" not in out.stderr, f"{kind}: {out.stderr!r}"
     assert words in lines[0], f"{kind}: {lines[0]!r} lacks {words!r}"
     assert out.stdout == "", out.stdout
-    with pytest.raises((BagError, A.AnalysisError)):
-        A.analyze(path)
+    with pytest.raises((BagError, analysis.AnalysisError)):
+        analysis.analyze(path)
 
 
 def test_analysis_module_does_not_import_rclpy():
-    code = ("import sys, biped_sim.analysis as a; assert 'rclpy' not in sys.modules, "
+    code = ("import sys, biped_sim.app.analysis as a; assert 'rclpy' not in sys.modules, "
             "'rclpy imported'; assert 'matplotlib' not in sys.modules, 'matplotlib imported'")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

@@ -17,7 +17,11 @@ import time
 import pytest
 import yaml
 
-from biped_sim import bag as B
+from biped_sim.bag.format import BagError
+from biped_sim.bag.writer import BagWriter
+from biped_sim.bag.schema import _PRIMITIVES, find_msg_file, schema_text
+from biped_sim.bag.reader import iter_messages, open_bag
+from biped_sim.bag.qos import qos_profiles_yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 QOS_RELIABLE = dict(history="keep_last", depth=1000, reliability="reliable",
@@ -80,13 +84,13 @@ def _write_sample(path, compression="zstd", chunk_size=1 << 20):
     """Write the samples; returns (written rows, rclpy messages), rows as iter_messages gives."""
     from rclpy.serialization import serialize_message
     rows, msgs = [], []
-    with B.BagWriter(path, compression=compression, chunk_size=chunk_size,
+    with BagWriter(path, compression=compression, chunk_size=chunk_size,
                      custom_data={"scenario": "period1"}) as w:
         ids = {}
         for i, (topic, type_name, qos, msg) in enumerate(_messages()):
             if topic not in ids:
                 ids[topic] = w.add_topic(topic, type_name,
-                                         offered_qos_profiles=B.qos_profiles_yaml([qos]),
+                                         offered_qos_profiles=qos_profiles_yaml([qos]),
                                          type_hash=f"RIHS01_{'0' * 63}{len(ids)}")
             data = serialize_message(msg)
             log, pub = 1_700_000_000_000_000_000 + 1000 * i, 1_700_000_000_000_000_000 + 999 * i
@@ -108,7 +112,7 @@ def sample(tmp_path):
 
 def test_round_trip_counts_times_bytes_metadata(sample):
     path, rows, _ = sample
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     assert not bag.recovered and bag.recovery_note is None, "a closed bag reads from its summary"
     assert bag.profile == "ros2", f"profile {bag.profile!r}"
     assert bag.library.startswith("biped_walker bag.py / mcap "), bag.library
@@ -128,26 +132,26 @@ def test_round_trip_counts_times_bytes_metadata(sample):
         assert yaml.safe_load(info.qos)[0]["history"] == "keep_last", info.qos
     assert bag.metadata["biped_walker/parameters"] == {"strike_angle": "0.4", "a": "119.7"}, \
         bag.metadata
-    read = list(B.iter_messages(bag))
+    read = list(iter_messages(bag))
     assert read == rows, "iter_messages gives back every row (topic, type, times, bytes) in order"
-    assert list(B.iter_messages(path)) == rows, "iter_messages accepts a path too"
+    assert list(iter_messages(path)) == rows, "iter_messages accepts a path too"
 
 
 def test_topic_filter(sample):
     path, rows, _ = sample
     want = {"/clock", "diagnostics"}
-    got = list(B.iter_messages(path, topics=want))
+    got = list(iter_messages(path, topics=want))
     assert got == [r for r in rows if r[0] in want], "the filter keeps file order of those topics"
-    assert list(B.iter_messages(path, topics=["nope"])) == [], "an absent topic gives nothing"
+    assert list(iter_messages(path, topics=["nope"])) == [], "an absent topic gives nothing"
 
 
 @pytest.mark.parametrize("compression", ["lz4", "none"])
 def test_other_compressions(tmp_path, compression):
     path = str(tmp_path / f"{compression}.mcap")
     rows, _ = _write_sample(path, compression=compression, chunk_size=512)
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     assert bag.compression == {compression}, bag.compression
-    assert list(B.iter_messages(bag)) == rows, f"{compression} round trip"
+    assert list(iter_messages(bag)) == rows, f"{compression} round trip"
 
 
 def _same(a, b, where="msg"):
@@ -197,15 +201,15 @@ def test_sequence_numbers_count_per_channel(sample):
 # -- schema text -----------------------------------------------------------------------------
 
 def _msg(pkg, name):
-    return open(B.find_msg_file(f"{pkg}/msg/{name}"), encoding="utf-8").read()
+    return open(find_msg_file(f"{pkg}/msg/{name}"), encoding="utf-8").read()
 
 
 def test_schema_text_literal_for_a_simple_type():
     want = (_msg("std_msgs", "Header") + "\n" + "=" * 80 + "\nMSG: builtin_interfaces/Time\n"
             + _msg("builtin_interfaces", "Time"))
-    assert B.schema_text("std_msgs/msg/Header") == want, "root text, delimiter, MSG: pkg/Type"
-    assert B.schema_text("std_msgs/Header") == want, "pkg/Type spelling accepted"
-    assert B.schema_text("builtin_interfaces/msg/Time") == _msg("builtin_interfaces", "Time"), \
+    assert schema_text("std_msgs/msg/Header") == want, "root text, delimiter, MSG: pkg/Type"
+    assert schema_text("std_msgs/Header") == want, "pkg/Type spelling accepted"
+    assert schema_text("builtin_interfaces/msg/Time") == _msg("builtin_interfaces", "Time"), \
         "a type without dependencies is its .msg text"
 
 
@@ -215,7 +219,7 @@ def test_schema_text_literal_for_a_simple_type():
                                        "std_msgs/msg/Float64MultiArray"])
 def test_schema_text_lists_every_dependency_once(type_name):
     import re
-    text = B.schema_text(type_name)
+    text = schema_text(type_name)
     sections = text.split("\n" + "=" * 80 + "\n")
     names = [s.split("\n", 1)[0] for s in sections[1:]]
     assert all(n.startswith("MSG: ") for n in names), names
@@ -230,7 +234,7 @@ def test_schema_text_lists_every_dependency_once(type_name):
             if not line or "=" in line.split()[-1] or len(line.split()) < 2:
                 continue
             t = re.sub(r"\[.*\]$", "", line.split()[0])
-            if t.split("<")[0] in B._PRIMITIVES:
+            if t.split("<")[0] in _PRIMITIVES:
                 continue
             full = t if "/" in t else f"{pkg}/{t}"
             assert full in known, f"{type_name}: {full} is used but has no MSG: section"
@@ -243,16 +247,16 @@ def test_schema_text_lists_every_dependency_once(type_name):
 
 
 def test_schema_text_unknown_type_names_it():
-    with pytest.raises(B.BagError, match="foo_msgs/msg/Bar"):
-        B.schema_text("foo_msgs/msg/Bar")
-    with pytest.raises(B.BagError, match="not understood"):
-        B.schema_text("JointState")
+    with pytest.raises(BagError, match="foo_msgs/msg/Bar"):
+        schema_text("foo_msgs/msg/Bar")
+    with pytest.raises(BagError, match="not understood"):
+        schema_text("JointState")
 
 
 # -- rosbag2 metadata and QoS ----------------------------------------------------------------
 
 def test_offered_qos_profiles_format():
-    text = B.qos_profiles_yaml([QOS_DIAG, dict(QOS_CLOCK, deadline_ns=1_500_000_000)])
+    text = qos_profiles_yaml([QOS_DIAG, dict(QOS_CLOCK, deadline_ns=1_500_000_000)])
     assert text.startswith("- history: keep_last\n  depth: 10\n  reliability: reliable\n"
                            "  durability: transient_local\n  deadline:\n    sec: 9223372036\n"
                            "    nsec: 854775807\n"), text
@@ -264,13 +268,13 @@ def test_offered_qos_profiles_format():
     assert list(p[0]) == ["history", "depth", "reliability", "durability", "deadline",
                           "lifespan", "liveliness", "liveliness_lease_duration",
                           "avoid_ros_namespace_conventions"], "rosbag2's key order"
-    with pytest.raises(B.BagError, match="reliability"):
-        B.qos_profiles_yaml([dict(reliability="sometimes")])
+    with pytest.raises(BagError, match="reliability"):
+        qos_profiles_yaml([dict(reliability="sometimes")])
 
 
 def test_rosbag2_metadata_record(sample):
     path, rows, _ = sample
-    meta = B.open_bag(path).metadata["rosbag2"]
+    meta = open_bag(path).metadata["rosbag2"]
     assert list(meta) == ["serialized_metadata"], meta.keys()
     info = yaml.safe_load(meta["serialized_metadata"])
     assert list(info) == ["version", "storage_identifier", "duration", "starting_time",
@@ -300,22 +304,22 @@ def test_rosbag2_metadata_record(sample):
 # -- the writer's guards ---------------------------------------------------------------------
 
 def test_writer_refuses_bad_paths_and_options(tmp_path):
-    with pytest.raises(B.BagError, match="directory"):
-        B.BagWriter(str(tmp_path))
-    with pytest.raises(B.BagError, match="does not exist"):
-        B.BagWriter(str(tmp_path / "no" / "such" / "x.mcap"))
-    with pytest.raises(B.BagError, match="compression"):
-        B.BagWriter(str(tmp_path / "x.mcap"), compression="gzip")
-    w = B.BagWriter(str(tmp_path / "y.mcap"))
+    with pytest.raises(BagError, match="directory"):
+        BagWriter(str(tmp_path))
+    with pytest.raises(BagError, match="does not exist"):
+        BagWriter(str(tmp_path / "no" / "such" / "x.mcap"))
+    with pytest.raises(BagError, match="compression"):
+        BagWriter(str(tmp_path / "x.mcap"), compression="gzip")
+    w = BagWriter(str(tmp_path / "y.mcap"))
     w.close()
     w.close()   # idempotent
-    with pytest.raises(B.BagError, match="closed"):
+    with pytest.raises(BagError, match="closed"):
         w.add_metadata("x", {})
-    assert B.open_bag(str(tmp_path / "y.mcap")).message_count == 0, "an empty bag is valid"
+    assert open_bag(str(tmp_path / "y.mcap")).message_count == 0, "an empty bag is valid"
 
 
 def test_bag_module_does_not_import_rclpy():
-    code = "import sys, biped_sim.bag, biped_sim.bag_info; print('rclpy' in sys.modules)"
+    code = "import sys, biped_sim.bag, biped_sim.app.cli.info; print('rclpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.stdout.strip() == "False", f"rclpy imported: {out.stdout} {out.stderr}"
 
@@ -325,7 +329,7 @@ def test_bag_module_does_not_import_rclpy():
 def _cli(*args):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return subprocess.run([sys.executable, "-m", "biped_sim.cli", "info", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "info", *args], cwd=ROOT,
                           capture_output=True, text=True, env=env, timeout=120)
 
 
@@ -403,9 +407,9 @@ def test_truncated_in_the_middle_is_recovered(tmp_path):
     out = _cli(path)
     assert out.returncode == 0, f"exit {out.returncode}: {out.stderr}"
     assert "truncated at byte" in out.stdout and "Recovered" in out.stdout, out.stdout
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     assert bag.recovered and "no summary" in bag.recovery_note, bag.recovery_note
-    got = list(B.iter_messages(bag))
+    got = list(iter_messages(bag))
     assert 0 < len(got) < len(rows), f"{len(got)} of {len(rows)} recovered"
     assert got == rows[:len(got)], "the recovered messages are a prefix of those written"
     assert bag.message_count == len(got), (bag.message_count, len(got))
@@ -431,7 +435,8 @@ def test_info_prints_what_ros2_bag_info_prints(sample):
 
 WRITER_SCRIPT = textwrap.dedent("""
     import struct, sys
-    from biped_sim.bag import BagWriter, qos_profiles_yaml
+    from biped_sim.bag.qos import qos_profiles_yaml
+    from biped_sim.bag.writer import BagWriter
     w = BagWriter(sys.argv[1], chunk_size=2048)
     q = qos_profiles_yaml([dict(history="keep_last", depth=10, reliability="reliable")])
     a = w.add_topic("joint_states", "sensor_msgs/msg/JointState", offered_qos_profiles=q,
@@ -461,12 +466,12 @@ def test_sigkill_leaves_a_recoverable_prefix(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
     assert proc.returncode == -signal.SIGKILL, f"writer ended with {proc.returncode}"
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     assert bag.recovered, "no footer after SIGKILL: read by streaming"
     assert bag.message_count > 0, "chunks written before the kill are readable"
     assert "truncated at byte" in bag.recovery_note, bag.recovery_note
     n = 0
-    for i, (topic, type_name, log, pub, data) in enumerate(B.iter_messages(bag)):
+    for i, (topic, type_name, log, pub, data) in enumerate(iter_messages(bag)):
         assert topic == ("joint_states" if i % 3 else "/clock"), f"message {i}: topic {topic}"
         assert (log, pub) == (10 * i + 5, 10 * i), f"message {i}: times {log}, {pub}"
         assert data == struct.pack("<Q", i) * (1 + i % 7), f"message {i}: bytes differ"
@@ -476,9 +481,9 @@ def test_sigkill_leaves_a_recoverable_prefix(tmp_path):
 
 
 def test_negative_times_are_refused(tmp_path):
-    with B.BagWriter(str(tmp_path / "neg.mcap")) as w:
+    with BagWriter(str(tmp_path / "neg.mcap")) as w:
         cid = w.add_topic("/clock", "rosgraph_msgs/msg/Clock", offered_qos_profiles="",
                           type_hash="")
-        with pytest.raises(B.BagError, match=">= 0"):
+        with pytest.raises(BagError, match=">= 0"):
             w.write(cid, b"\x00\x01\x00\x00" + bytes(8), -1, 0)
-    assert B.open_bag(str(tmp_path / "neg.mcap")).message_count == 0, "nothing was written"
+    assert open_bag(str(tmp_path / "neg.mcap")).message_count == 0, "nothing was written"

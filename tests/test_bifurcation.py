@@ -1,8 +1,8 @@
 """Bifurcation analysis (the paper's Fig 8): stride map (13), simulated walker, onsets, delta, Lyapunov.
 
-Oracles: the paper's closed form (19) for a1 (biped_sim.theory.a1), the period-2 points (22)
-(theory.period2_points), and the conjugacy of (13) to z -> z^2 + mu (module docstring of
-biped_sim.bifurcation): mu_1 = -3/4, mu_2 = -5/4 exactly, mu_3 = -1.3680989394 and
+Oracles: the paper's closed form (19) for a1 (biped_sim.theory.closed_form.a1), the period-2 points (22)
+(closed_form.period2_points), and the conjugacy of (13) to z -> z^2 + mu (module docstring of
+biped_sim.theory.bifurcation): mu_1 = -3/4, mu_2 = -5/4 exactly, mu_3 = -1.3680989394 and
 mu_inf = -1.4011551890 to the 10 digits quoted (so 1e-5 relative is far looser than the oracle).
 """
 import json
@@ -15,37 +15,37 @@ import numpy as np
 import pytest
 
 from biped_controller.laws import impulse, torque_law
-from biped_sim import bifurcation as B
-from biped_sim import theory
-from biped_sim.floquet import return_map
-from biped_sim.hybrid import walk
-from biped_sim.params import WalkerParams
+from biped_sim.theory import bifurcation
+from biped_sim.theory import closed_form
+from biped_sim.theory.floquet import return_map
+from biped_sim.model.hybrid import walk
+from biped_sim.model.params import WalkerParams
 
 PAPER = WalkerParams()                                     # beta 0.4, c -5.5, m_H 10, l 1
 
 
 @pytest.fixture(scope="module")
 def onsets_a():
-    return B.period_doubling_points(PAPER, "a", 6)
+    return bifurcation.period_doubling_points(PAPER, "a", 6)
 
 
 def test_conjugacy_mu_matches_paper_a1_closed_form_19():
-    mu1 = B.mu_of(PAPER, "a", theory.a1(PAPER))
+    mu1 = bifurcation.mu_of(PAPER, "a", closed_form.a1(PAPER))
     assert mu1 == pytest.approx(-0.75, abs=1e-14), f"mu(a1 of (19)) = {mu1}, expected -3/4"
-    assert B.closed_form_onsets(PAPER, "a")["a1"] == pytest.approx(119.709168, abs=5e-7), \
+    assert bifurcation.closed_form_onsets(PAPER, "a")["a1"] == pytest.approx(119.709168, abs=5e-7), \
         "closed-form a1 from mu_1 = -3/4 differs from the README's 119.709168"
 
 
 def test_numerical_a1_equals_closed_form_19(onsets_a):
     assert onsets_a[0].index == 1 and onsets_a[0].period == 1, "first onset is the period-1 flip"
-    assert abs(onsets_a[0].value - theory.a1(PAPER)) < 1e-6, \
-        f"numerical a1 {onsets_a[0].value!r} vs (19) {theory.a1(PAPER)!r}"
+    assert abs(onsets_a[0].value - closed_form.a1(PAPER)) < 1e-6, \
+        f"numerical a1 {onsets_a[0].value!r} vs (19) {closed_form.a1(PAPER)!r}"
     # the flip happens at the fixed point the paper gives in closed form, x01(a1)
-    assert abs(onsets_a[0].x - theory.x01_at_a1(PAPER)) < 1e-9, "cycle point at a1 is not x01(a1)"
+    assert abs(onsets_a[0].x - closed_form.x01_at_a1(PAPER)) < 1e-9, "cycle point at a1 is not x01(a1)"
 
 
 def test_numerical_a2_a3_a4_equal_conjugacy_closed_forms(onsets_a):
-    cf = B.closed_form_onsets(PAPER, "a")
+    cf = bifurcation.closed_form_onsets(PAPER, "a")
     for n in (2, 3, 4):
         num = onsets_a[n - 1].value
         rel = abs(num - cf[f"a{n}"]) / cf[f"a{n}"]
@@ -56,31 +56,31 @@ def test_numerical_a2_a3_a4_equal_conjugacy_closed_forms(onsets_a):
 
 def test_a2_is_where_the_paper_period2_orbit_22_has_multiplier_minus_one(onsets_a):
     a2 = onsets_a[1].value
-    x03, x04 = theory.period2_points(PAPER, a2)
-    lam = theory.stride_map_slope(x03, PAPER.replace(impulse_gain_a=a2)) * \
-        theory.stride_map_slope(x04, PAPER.replace(impulse_gain_a=a2))
+    x03, x04 = closed_form.period2_points(PAPER, a2)
+    lam = closed_form.stride_map_slope(x03, PAPER.replace(impulse_gain_a=a2)) * \
+        closed_form.stride_map_slope(x04, PAPER.replace(impulse_gain_a=a2))
     assert lam == pytest.approx(-1.0, abs=1e-9), f"multiplier of (22)'s orbit at a2 is {lam}"
 
 
 def test_feigenbaum_delta_from_a1_to_a4(onsets_a):
-    est = B.feigenbaum_estimates([o.value for o in onsets_a[:4]])
+    est = bifurcation.feigenbaum_estimates([o.value for o in onsets_a[:4]])
     assert len(est) == 2, "a1..a4 give two ratio estimates"
     # delta_n -> 4.6692 only as n -> infinity (error shrinking roughly by 1/delta per level):
     # from a1..a3 the ratio is 4.234, from a2..a4 it is 4.552, hence the 0.2 tolerance
-    assert abs(est[-1] - B.FEIGENBAUM_DELTA) < 0.2, f"delta estimate {est[-1]} not near 4.669"
-    assert abs(est[0] - B.FEIGENBAUM_DELTA) > abs(est[-1] - B.FEIGENBAUM_DELTA), \
+    assert abs(est[-1] - bifurcation.FEIGENBAUM_DELTA) < 0.2, f"delta estimate {est[-1]} not near 4.669"
+    assert abs(est[0] - bifurcation.FEIGENBAUM_DELTA) > abs(est[-1] - bifurcation.FEIGENBAUM_DELTA), \
         "the estimates do not converge towards delta"
-    more = B.feigenbaum_estimates([o.value for o in onsets_a])
-    assert abs(more[-1] - B.FEIGENBAUM_DELTA) < 0.01, f"with a1..a6 delta estimate {more[-1]}"
-    cf_inf = B.closed_form_onsets(PAPER, "a")["a_inf"]
+    more = bifurcation.feigenbaum_estimates([o.value for o in onsets_a])
+    assert abs(more[-1] - bifurcation.FEIGENBAUM_DELTA) < 0.01, f"with a1..a6 delta estimate {more[-1]}"
+    cf_inf = bifurcation.closed_form_onsets(PAPER, "a")["a_inf"]
     assert onsets_a[-1].value < cf_inf and cf_inf - onsets_a[-1].value < 0.05, \
         "onsets do not accumulate below the Feigenbaum point a_inf"
 
 
 def test_sweeping_c_gives_c_n_from_the_same_mu_relation():
     q = PAPER.replace(impulse_gain_a=117.0)
-    on = B.period_doubling_points(q, "c", 3)
-    cf = B.closed_form_onsets(q, "c")
+    on = bifurcation.period_doubling_points(q, "c", 3)
+    cf = bifurcation.closed_form_onsets(q, "c")
     assert len(on) == 3, "three c-onsets expected"
     for o in on:
         rel = abs(o.value - cf[f"c{o.index}"]) / abs(cf[f"c{o.index}"])
@@ -91,8 +91,8 @@ def test_sweeping_c_gives_c_n_from_the_same_mu_relation():
 @pytest.fixture(scope="module")
 def map_sweep():
     vals = np.array([117.0, 120.0, 150.0, 205.0, 250.0, 260.0, 275.0,
-                     B.value_of_mu(-1.76, PAPER, "a")])
-    return B.sweep(PAPER, "a", vals)
+                     bifurcation.value_of_mu(-1.76, PAPER, "a")])
+    return bifurcation.sweep(PAPER, "a", vals)
 
 
 def test_classification_period1_period2_chaos_escape(map_sweep):
@@ -112,13 +112,13 @@ def test_classification_period1_period2_chaos_escape(map_sweep):
 
 
 def test_lyapunov_at_period1_equals_log_lambda01(map_sweep):
-    lam = theory.theory(PAPER).lambda01
+    lam = closed_form.theory(PAPER).lambda01
     assert abs(map_sweep.lyapunov[0] - math.log(abs(lam))) < 1e-9, \
         f"map exponent {map_sweep.lyapunov[0]!r} vs log|lambda01| {math.log(abs(lam))!r}"
 
 
 def test_hybrid_walker_at_a120_falls_at_step_161_as_in_readme():
-    h = B.hybrid_sweep(PAPER.replace(torque_law="exact"), "a", [117.0, 119.75, 120.0],
+    h = bifurcation.hybrid_sweep(PAPER.replace(torque_law="exact"), "a", [117.0, 119.75, 120.0],
                        torque_law("exact"), impulse, 200, 32)
     assert not h[0]["fell"] and h[0]["period"] == 1, "a=117 exact law walks period-1"
     assert abs(h[0]["lyapunov"] - math.log(0.977275)) < 1e-3, \
@@ -136,7 +136,7 @@ def test_hybrid_exponent_derivative_equals_finite_difference_of_return_map():
     x, beta = -0.25, q.strike_angle
     s = np.array([0.5 * beta, x, -0.5 * beta, math.cos(beta) * x])
     r = walk(q, law, impulse, 1, start=s)
-    d_ours = math.exp(B.hybrid_lyapunov(r, 0, 1))
+    d_ours = math.exp(bifurcation.hybrid_lyapunov(r, 0, 1))
     eps = 1e-6
     fd = (return_map(s + [0, eps, 0, 0], q, law, impulse)[1]
           - return_map(s - [0, eps, 0, 0], q, law, impulse)[1]) / (2 * eps)
@@ -144,15 +144,15 @@ def test_hybrid_exponent_derivative_equals_finite_difference_of_return_map():
 
 
 def test_detect_period_tolerance_and_converging_orbits():
-    assert B.detect_period(np.tile([1.0, 2.0, 3.0, 4.0], 8)) == 4, "exact period 4"
-    assert B.detect_period(np.sin(np.arange(64.0))) is None, "quasi-periodic is aperiodic"
+    assert bifurcation.detect_period(np.tile([1.0, 2.0, 3.0, 4.0], 8)) == 4, "exact period 4"
+    assert bifurcation.detect_period(np.sin(np.arange(64.0))) is None, "quasi-periodic is aperiodic"
     k = np.arange(32.0)
-    assert B.detect_period(-0.2 + 1e-4 * (-0.98) ** k) == 1, \
+    assert bifurcation.detect_period(-0.2 + 1e-4 * (-0.98) ** k) == 1, \
         "a geometric oscillating approach to a fixed point is period 1, not 2"
 
 
 def test_library_import_pulls_neither_matplotlib_nor_rclpy():
-    code = ("import sys, biped_sim.bifurcation; "
+    code = ("import sys, biped_sim.theory.bifurcation; "
             "assert 'matplotlib' not in sys.modules and 'rclpy' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
@@ -161,7 +161,7 @@ def test_library_import_pulls_neither_matplotlib_nor_rclpy():
 
 def cli(*args):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    return subprocess.run([sys.executable, "-m", "biped_sim.cli", "bifurcation", *args],
+    return subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "bifurcation", *args],
                           capture_output=True, text=True, timeout=300, env=env)
 
 

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-EXE = [sys.executable, "-m", "biped_sim.cli"]
+EXE = [sys.executable, "-m", "biped_sim.app.cli"]
 
 
 def cli(*args, check=True):

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_sim.bag import iter_messages, open_bag
-from biped_sim.figures import FIGURES, read_walk
-from biped_sim.theory import fixed_points, stride_map
+from biped_sim.bag.reader import iter_messages, open_bag
+from biped_sim.app.figures import FIGURES, read_walk
+from biped_sim.theory.closed_form import fixed_points, stride_map
 
 ROOT = Path(__file__).resolve().parent.parent
 BAGS = ROOT / "bags"
@@ -115,7 +115,7 @@ def test_reference_bag_matches_readme(row):
 ])
 def test_reference_bag_outcomes(name, state, fall_step, steps):
     """Decoded two ways (figures' rclpy decoder, analysis' own CDR parser): the same walk."""
-    from biped_sim.analysis import analyze
+    from biped_sim.app.analysis import analyze
     w = read_walk(str(BAGS / name))
     assert (w.state, w.fall_step, w.steps_walked) == (state, fall_step, steps), (
         f"{name}: {w.state}, fall {w.fall_step}, {w.steps_walked} steps ({w.message})")

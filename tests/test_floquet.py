@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from biped_controller.laws import impulse, torque_law
-from biped_sim.floquet import find_fixed_point
-from biped_sim.params import PLANTS, WalkerParams
-from biped_sim.theory import theory
+from biped_sim.theory.floquet import find_fixed_point
+from biped_sim.model.params import PLANTS, WalkerParams
+from biped_sim.theory.closed_form import theory
 
 P = WalkerParams()
 TH = theory(P)

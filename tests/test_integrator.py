@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from biped_sim import integrator
-from biped_sim.hybrid import initial_state, swing
-from biped_sim.params import PLANTS, WalkerParams
-from biped_sim.plants import plant_id, rhs, stance_energy
-from biped_sim.theory import fixed_points, step_time
+from biped_sim.model import integrator
+from biped_sim.model.hybrid import initial_state, swing
+from biped_sim.model.params import PLANTS, WalkerParams
+from biped_sim.model.plants import plant_id, rhs, stance_energy
+from biped_sim.theory.closed_form import fixed_points, step_time
 
 P = WalkerParams()
 BETA = P.strike_angle
@@ -74,7 +74,7 @@ def test_nonlinear_plants_match_scipy_to_1e_10(plant):
 
 @pytest.mark.parametrize("plant", PLANTS)
 def test_compiled_rhs_equals_reference_rhs(plant):
-    from biped_sim.integrator import _deriv
+    from biped_sim.model.integrator import _deriv
     rng = np.random.default_rng(1)
     for _ in range(20):
         s = rng.uniform(-0.5, 0.5, 6)

@@ -6,9 +6,9 @@ import pytest
 
 from biped_controller.laws import (exact_torque, impulse, measured_torque, paper_torque,
                                    torque_law)
-from biped_sim.hybrid import StepInfeasible, impact, initial_state, swing
-from biped_sim.params import PLANTS, WalkerParams
-from biped_sim.theory import fixed_points, theory
+from biped_sim.model.hybrid import StepInfeasible, impact, initial_state, swing
+from biped_sim.model.params import PLANTS, WalkerParams
+from biped_sim.theory.closed_form import fixed_points, theory
 
 P = WalkerParams()
 BETA = P.strike_angle

@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from biped_sim.paper import PAPER_VALUES
-from biped_sim.params import WalkerParams
-from biped_sim.theory import step_time, theory
+from biped_sim.theory.paper import PAPER_VALUES
+from biped_sim.model.params import WalkerParams
+from biped_sim.theory.closed_form import step_time, theory
 
 TH = theory(WalkerParams()).to_json()
 

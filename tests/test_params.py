@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from biped_sim.params import WalkerParams, range_text, specs
+from biped_sim.model.params import WalkerParams, range_text, specs
 
 
 def test_defaults_are_the_papers_section_4():
@@ -48,7 +48,7 @@ def test_params_files_are_valid_tables():
     import pathlib
 
     import yaml
-    from biped_sim.run import read_params_file, split_values
+    from biped_sim.model.params_file import read_params_file, split_values
     files = [p for p in (pathlib.Path(__file__).resolve().parents[1] / "msg_configs").glob("*.yaml")
              if p.name != "topics.yaml"]
     assert len(files) >= 4, f"scenario params files missing: {files}"

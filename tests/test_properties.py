@@ -6,8 +6,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from biped_controller.laws import impulse, torque_law
-from biped_sim.hybrid import walk
-from biped_sim.params import PLANTS, TORQUE_LAWS, WalkerParams
+from biped_sim.model.hybrid import walk
+from biped_sim.model.params import PLANTS, TORQUE_LAWS, WalkerParams
 
 params = st.builds(
     WalkerParams,

@@ -1,6 +1,6 @@
-"""biped_sim.replay: ``biped-walk replay`` (ros2 bag play) and ``--check-controller``.
+"""biped_sim.app.replay: ``biped-walk replay`` (ros2 bag play) and ``--check-controller``.
 
-Bags come from the real entrypoint (:func:`biped_sim.run.run`). A live subscriber in its own
+Bags come from the real entrypoint (:func:`biped_sim.app.run.run`). A live subscriber in its own
 rclpy Context on the test's domain receives the replayed serialized bytes (``raw=True``); its
 readers keep every sample (deep history), so it is drained after the replay returns, and the
 replay waits for it (``wait_for_subscribers``) instead of the test sleeping. DDS delivers in
@@ -20,22 +20,25 @@ from pathlib import Path
 
 import pytest
 
-from biped_sim import bag as B
-from biped_sim import params as P
-from biped_sim import replay as RP
+from biped_sim.bag.format import BagError
+from biped_sim.bag.reader import iter_messages, open_bag
+from biped_sim.model.params import RunSettings, WalkerParams
+from biped_sim.app import replay
+from biped_sim.bag.qos import ROSBAG2_DEFAULT_DEPTH, parse_offered_qos, playback_qos
+from biped_sim.model.units import NS_PER_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EXE = [sys.executable, "-m", "biped_sim.cli"]
+EXE = [sys.executable, "-m", "biped_sim.app.cli"]
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
            AMENT_PREFIX_PATH=os.environ.get("AMENT_PREFIX_PATH", sys.prefix), PYTHONPATH=ROOT)
 
 
 # -- bags from `run` -------------------------------------------------------------------------
 def _make_bag(tmp_path_factory, name: str, domain: int, steps: int, **walker):
-    from biped_sim.ros_common import StopFlag
-    from biped_sim.run import run
+    from biped_sim.ros.node_support import StopFlag
+    from biped_sim.app.run import run
     path = str(tmp_path_factory.mktemp("bags") / f"{name}.mcap")
-    report = run(P.WalkerParams().replace(**walker), P.RunSettings(steps=steps), bag=path,
+    report = run(WalkerParams().replace(**walker), RunSettings(steps=steps), bag=path,
                  domain_id=domain, progress=False, stop=StopFlag())   # no signal handlers
     assert report.state in ("done", "fell"), f"{name}: run ended {report.state}: {report.message}"
     return path, report
@@ -89,7 +92,7 @@ def unpadded(got: list[bytes], want: list[bytes]) -> list[bytes]:
 def bag_sequences(path, topics=None, window=None) -> dict[str, list[bytes]]:
     """Per-topic message bytes of the bag in file order (optionally a log-time window)."""
     out: dict[str, list[bytes]] = {}
-    for t, _ty, log, _pub, data in B.iter_messages(B.open_bag(path)):
+    for t, _ty, log, _pub, data in iter_messages(open_bag(path)):
         if topics is not None and t not in topics:
             continue
         if window is not None and not window[0] <= log <= window[1]:
@@ -105,16 +108,16 @@ class Listener:
     DEPTH = 100_000
 
     def __init__(self, domain: int, topics: dict[str, str], qos: dict[str, dict]):
-        from biped_sim import ros_common as R
+        from biped_sim.ros import node_support
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        self.ctx = R.init_context([], domain)
+        self.ctx = node_support.init_context([], domain)
         self.node = Node("replay_test_listener", context=self.ctx)
         self.got: dict[str, list[bytes]] = {t: [] for t in topics}
         self.order: list[str] = []
         for t, ty in topics.items():
             d = dict(qos[t], history="keep_all", depth=self.DEPTH)   # as the recorder: no loss
-            self.node.create_subscription(R.msg_class(ty), t, self._cb(t), RP.qos_profile(d),
+            self.node.create_subscription(node_support.msg_class(ty), t, self._cb(t), replay.qos_profile(d),
                                           raw=True)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -151,17 +154,17 @@ class Listener:
 def bag_listener(path, domain, topics=None, rename=None) -> Listener:
     """A Listener on the bag's topics (or ``topics``) with their playback QoS; ``rename`` maps a
     bag topic to the live name to subscribe instead (remapping tests)."""
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     names = topics or list(bag.topics)
     rename = rename or {}
     types = {rename.get(t, t): bag.topics[t].type for t in names}
-    qos = {rename.get(t, t): RP.playback_qos(t, bag.topics[t].qos)[0] for t in names}
+    qos = {rename.get(t, t): playback_qos(t, bag.topics[t].qos)[0] for t in names}
     return Listener(domain, types, qos)
 
 
-def replay_to(listener: Listener, path, **opts) -> RP.ReplayReport:
+def replay_to(listener: Listener, path, **opts) -> replay.ReplayReport:
     published: list[tuple[str, int]] = []
-    report = RP.replay(path, RP.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
+    report = replay.replay(path, replay.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
                                               progress=False, **opts),
                        on_publish=lambda t, log, _d: published.append((t, log)))
     report.published_order = published
@@ -170,7 +173,7 @@ def replay_to(listener: Listener, path, **opts) -> RP.ReplayReport:
 
 
 def _no_dupes_in_order(order: list[tuple[str, int]], path, topics=None) -> None:
-    want = [(t, log) for t, _ty, log, _p, _d in B.iter_messages(B.open_bag(path))
+    want = [(t, log) for t, _ty, log, _p, _d in iter_messages(open_bag(path))
             if topics is None or t in topics]
     assert order == want, "the replay published in a different order than the bag's file order"
 
@@ -194,25 +197,25 @@ RECORDED = """- history: unknown
 
 
 def test_playback_qos_recorded_profile_with_contract_history():
-    from biped_sim import contract as C
-    d, note = RP.playback_qos("/clock", RECORDED)
+    from biped_sim.bag import contract
+    d, note = playback_qos("/clock", RECORDED)
     assert note is None, note
     assert (d["reliability"], d["durability"]) == ("best_effort", "volatile"), \
         f"/clock: the recorded policies are offered, {d}"
-    js = C.topic("joint_states")
-    d, _ = RP.playback_qos("/joint_states", RECORDED.replace("best_effort", "reliable"))
+    js = contract.topic("joint_states")
+    d, _ = playback_qos("/joint_states", RECORDED.replace("best_effort", "reliable"))
     assert (d["reliability"], d["history"], d["depth"]) == ("reliable", js.history, js.depth), \
         f"unknown recorded history: the contract's {js.history}/{js.depth} expected, {d}"
-    d, _ = RP.playback_qos("/not_in_contract", RECORDED)
-    assert d["depth"] == RP.ROSBAG2_DEFAULT_DEPTH, f"rosbag2's keep_last 10 expected: {d}"
-    d, _ = RP.playback_qos("/x", RECORDED.replace("history: unknown", "history: keep_last")
+    d, _ = playback_qos("/not_in_contract", RECORDED)
+    assert d["depth"] == ROSBAG2_DEFAULT_DEPTH, f"rosbag2's keep_last 10 expected: {d}"
+    d, _ = playback_qos("/x", RECORDED.replace("history: unknown", "history: keep_last")
                            .replace("depth: 0", "depth: 7"))
     assert (d["history"], d["depth"]) == ("keep_last", 7), f"a known depth is kept: {d}"
 
 
 def test_playback_qos_mixed_offers_and_integer_policies():
     mixed = RECORDED + "\n" + RECORDED.replace("best_effort", "reliable")
-    d, note = RP.playback_qos("/clock", mixed)
+    d, note = playback_qos("/clock", mixed)
     assert note and "different" in note, note
     assert d["reliability"] == "reliable" and d["durability"] == "volatile", d
     # rosbag2 before metadata version 9 wrote the rmw enum values
@@ -220,26 +223,26 @@ def test_playback_qos_mixed_offers_and_integer_policies():
            "  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n  liveliness: 1\n"
            "  liveliness_lease_duration: {sec: 0, nsec: 0}\n"
            "  avoid_ros_namespace_conventions: false")
-    d, _ = RP.playback_qos("/x", old)
+    d, _ = playback_qos("/x", old)
     assert (d["history"], d["depth"], d["reliability"], d["durability"]) == \
         ("keep_last", 5, "best_effort", "transient_local"), d
-    d, note = RP.playback_qos("/x", "")
+    d, note = playback_qos("/x", "")
     assert note and d["reliability"] == "reliable", (d, note)
-    with pytest.raises(B.BagError, match="not a list"):
-        RP.parse_offered_qos("{a: 1}", "/x")
+    with pytest.raises(BagError, match="not a list"):
+        parse_offered_qos("{a: 1}", "/x")
 
 
 def test_pacer_maps_bag_time_to_wall_time_with_pauses():
     now = [100.0]
-    p = RP.Pacer(rate=10.0, clock=lambda: now[0])
-    p.start(5 * RP.NS)
-    assert p.wall_for(6 * RP.NS) == pytest.approx(100.1), "1 bag s at rate 10 = 0.1 wall s"
+    p = replay.Pacer(rate=10.0, clock=lambda: now[0])
+    p.start(5 * NS_PER_S)
+    assert p.wall_for(6 * NS_PER_S) == pytest.approx(100.1), "1 bag s at rate 10 = 0.1 wall s"
     now[0] = 100.05
     p.toggle()                                  # pause for 2 wall s
     now[0] = 102.05
-    assert p.bag_now() == 5 * RP.NS + RP.NS // 2, "bag time stands still while paused"
+    assert p.bag_now() == 5 * NS_PER_S + NS_PER_S // 2, "bag time stands still while paused"
     p.toggle()
-    assert p.wall_for(6 * RP.NS) == pytest.approx(102.1), "a pause shifts every due time"
+    assert p.wall_for(6 * NS_PER_S) == pytest.approx(102.1), "a pause shifts every due time"
 
 
 # -- replay to a live subscriber -------------------------------------------------------------
@@ -272,16 +275,16 @@ def test_replay_offers_the_recorded_qos(short_bag):
         if topic not in seen:
             infos = lis.node.get_publishers_info_by_topic(topic)
             seen[topic] = [(i.qos_profile.reliability.name, i.qos_profile.durability.name)
-                           for i in infos if i.node_name == RP.NODE_NAME]
+                           for i in infos if i.node_name == replay.NODE_NAME]
     try:
-        RP.replay(short_bag, RP.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
+        replay.replay(short_bag, replay.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
                                               progress=False, domain_id=domain),
                   on_publish=look)
     finally:
         lis.close()
-    bag = B.open_bag(short_bag)
+    bag = open_bag(short_bag)
     for t, info in bag.topics.items():
-        rec = RP.parse_offered_qos(info.qos, t)[0]
+        rec = parse_offered_qos(info.qos, t)[0]
         assert seen[t] == [(rec["reliability"].upper(), rec["durability"].upper())], \
             f"{t}: offered {seen[t]}, recorded {rec['reliability']}/{rec['durability']}"
     assert seen["/diagnostics"] == [("RELIABLE", "TRANSIENT_LOCAL")], seen
@@ -291,7 +294,7 @@ def test_loop_plays_the_bag_twice(short_bag):
     domain = 77
     want = bag_sequences(short_bag)
     n = sum(len(v) for v in want.values())
-    controls = RP.Controls()
+    controls = replay.Controls()
     count = [0]
 
     def stop_after_two_passes(_t, _log, _d):
@@ -300,7 +303,7 @@ def test_loop_plays_the_bag_twice(short_bag):
             controls.signal = "SIGINT"
     lis = bag_listener(short_bag, domain)
     try:
-        rep = RP.replay(short_bag, RP.ReplayOptions(loop=True, rate=10.0, wait_for_subscribers=1,
+        rep = replay.replay(short_bag, replay.ReplayOptions(loop=True, rate=10.0, wait_for_subscribers=1,
                                                     wait_timeout=20.0, progress=False,
                                                     domain_id=domain),
                         controls=controls, on_publish=stop_after_two_passes)
@@ -346,28 +349,28 @@ def test_remap_moves_a_topic(short_bag):
 
 
 def test_start_offset_and_playback_duration_play_the_window(short_bag):
-    bag = B.open_bag(short_bag)
-    logs = sorted(log for _t, _ty, log, _p, _d in B.iter_messages(bag))
+    bag = open_bag(short_bag)
+    logs = sorted(log for _t, _ty, log, _p, _d in iter_messages(bag))
     n = len(logs)            # the window: the middle half of the messages
     s, d = (logs[n // 4] - bag.start_ns) / 1e9, (logs[3 * n // 4] - logs[n // 4]) / 1e9
     order = []
-    rep = RP.replay(short_bag, RP.ReplayOptions(rate=10.0, start_offset=s, playback_duration=d,
+    rep = replay.replay(short_bag, replay.ReplayOptions(rate=10.0, start_offset=s, playback_duration=d,
                                                 progress=False, domain_id=80),
                     on_publish=lambda t, log, _d: order.append((t, log)))
     lo = bag.start_ns + int(round(s * 1e9))
     hi = lo + int(round(d * 1e9))
-    want = [(t, log) for t, _ty, log, _p, _d in B.iter_messages(bag) if lo <= log <= hi]
+    want = [(t, log) for t, _ty, log, _p, _d in iter_messages(bag) if lo <= log <= hi]
     assert order == want and 0 < len(want) < bag.message_count, (len(order), len(want))
     assert rep.bag_window_s == pytest.approx(d, abs=1e-9)
 
 
 def test_clock_publishes_bag_time_instead_of_the_recorded_clock(short_bag):
     domain = 81
-    bag = B.open_bag(short_bag)
-    from biped_sim import ros_common as R
+    bag = open_bag(short_bag)
+    from biped_sim.ros import node_support
     lis = bag_listener(short_bag, domain, topics=["/clock", "/joint_states"])
     try:
-        rep = RP.replay(short_bag, RP.ReplayOptions(rate=0.2, clock_hz=200.0, progress=False,
+        rep = replay.replay(short_bag, replay.ReplayOptions(rate=0.2, clock_hz=200.0, progress=False,
                                                     wait_for_subscribers=1, wait_timeout=20.0,
                                                     domain_id=domain,
                                                     topics=["joint_states"]))
@@ -376,7 +379,7 @@ def test_clock_publishes_bag_time_instead_of_the_recorded_clock(short_bag):
         lis.close()
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
-    stamps = [R.stamp_ns(deserialize_message(b, Clock).clock) for b in lis.got["/clock"]]
+    stamps = [node_support.stamp_ns(deserialize_message(b, Clock).clock) for b in lis.got["/clock"]]
     assert "/clock" not in rep.published and rep.clock_published >= 2, rep
     assert len(stamps) >= 2, f"only {len(stamps)} /clock messages received"
     assert stamps == sorted(stamps), "the player's clock went backwards"
@@ -408,7 +411,7 @@ def test_cli_start_paused_resumes_on_sigusr1(short_bag):
     assert held == 0, f"{held} messages arrived while paused"
     assert proc.returncode == 0, err
     for t, seq in want.items():
-        if t == "/clock" and RP.playback_qos(t, B.open_bag(short_bag).topics[t].qos)[0][
+        if t == "/clock" and playback_qos(t, open_bag(short_bag).topics[t].qos)[0][
                 "reliability"] == "best_effort":     # between processes: may drop under load
             got = set(lis.got[t])
             kept = [m for m in seq if any(m + bytes(k) in got for k in range(4))]
@@ -444,7 +447,7 @@ def test_cli_progress_line_and_summary(short_bag):
                        timeout=60)
     assert r.returncode == 0, r.stderr
     assert "replay [" in r.stderr and "\x1b[K" in r.stderr, f"no progress line: {r.stderr!r}"
-    n = B.open_bag(short_bag).message_count
+    n = open_bag(short_bag).message_count
     assert r.stdout.startswith(f"replay: done: {n} messages"), r.stdout
 
 
@@ -489,18 +492,18 @@ def test_bad_inputs_exit_2_with_one_line(short_bag, tmp_path, case):
                          ids=["linear_exact", "paper_falls", "cubic_exact"])
 def test_check_controller_reproduces_the_recorded_commands(request, which, domain):
     path = request.getfixturevalue(which)
-    rep = RP.check_controller(path, {}, domain_id=domain)
-    n_start = sum(1 for t, _ty, _l, _p, d in B.iter_messages(B.open_bag(path))
+    rep = replay.check_controller(path, {}, domain_id=domain)
+    n_start = sum(1 for t, _ty, _l, _p, d in iter_messages(open_bag(path))
                   if t == "/hip_torque_cmd")
-    assert rep.state == "equal" and rep.differences == 0, RP.format_check(rep)
-    assert rep.torque_checked == n_start and rep.impulse_checked >= 1, RP.format_check(rep)
+    assert rep.state == "equal" and rep.differences == 0, replay.format_check(rep)
+    assert rep.torque_checked == n_start and rep.impulse_checked >= 1, replay.format_check(rep)
     assert rep.parameter_source["torque_law"] == "bag", rep.parameter_source
 
 
 def test_check_controller_reports_a_different_law(cubic_exact_bag):
-    rep = RP.check_controller(cubic_exact_bag, {"torque_law": "measured"}, domain_id=88)
+    rep = replay.check_controller(cubic_exact_bag, {"torque_law": "measured"}, domain_id=88)
     fd = rep.first_difference
-    assert rep.state == "differ" and rep.exit_code == 1, RP.format_check(rep)
+    assert rep.state == "differ" and rep.exit_code == 1, replay.format_check(rep)
     assert fd["step"] == 0 and fd["topic"] == "hip_torque_cmd", fd
     assert fd["recorded"]["value"] != fd["replayed"]["value"], fd
     assert fd["recorded"]["stamp_ns"] == fd["replayed"]["stamp_ns"], fd
@@ -528,7 +531,7 @@ def test_controller_regression_on_the_reference_bags(bag):
     """The committed bags of bags/: a live controller issues exactly the recorded commands."""
     i = REFERENCE_BAGS.index(bag)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    r = subprocess.run([sys.executable, "-m", "biped_sim.cli", "replay", str(bag),
+    r = subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "replay", str(bag),
                         "--check-controller", "--json", "--domain-id", str(105 + i)],
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])

@@ -2,7 +2,7 @@
 
 Tier 2 and 3 of the test plan: nodes on a private Context and domain id (each test its own),
 and the real entrypoint in subprocesses. Reference values come from the core's reference
-walker (biped_sim.hybrid.walk), which needs no middleware.
+walker (biped_sim.model.hybrid.walk), which needs no middleware.
 """
 from __future__ import annotations
 
@@ -18,34 +18,34 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from biped_sim import bag as B
-from biped_sim import contract as C
-from biped_sim import hybrid
-from biped_sim.params import RunSettings, WalkerParams
-from biped_sim.units import Units
+from biped_sim.bag.reader import iter_messages, open_bag
+from biped_sim.bag import contract
+from biped_sim.model import hybrid
+from biped_sim.model.params import RunSettings, WalkerParams
+from biped_sim.model.units import Units
 from biped_controller import laws
 
 import rclpy  # noqa: E402  (conftest sets the environment)
 from rclpy.serialization import deserialize_message  # noqa: E402
 
-from biped_sim import ros_common as R  # noqa: E402
-from biped_sim.run import run  # noqa: E402
+from biped_sim.ros import node_support
+from biped_sim.app.run import run
 
 ROOT = Path(__file__).resolve().parents[1]
 ROUND_TRIP = 1e-12    # SI <-> normalised conversions at the node boundary cost a few ulps
 
 
 def _stop():
-    return R.StopFlag()            # not installed: pytest keeps its own SIGINT handling
+    return node_support.StopFlag()            # not installed: pytest keeps its own SIGINT handling
 
 
 def read_bag(path):
     """Per-topic lists of (log_ns, decoded message) from a bag, via our streaming reader."""
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     out: dict[str, list] = {}
     classes = {}
-    for topic, type_name, log, pub, data in B.iter_messages(bag):
-        cls = classes.setdefault(type_name, R.msg_class(type_name))
+    for topic, type_name, log, pub, data in iter_messages(bag):
+        cls = classes.setdefault(type_name, node_support.msg_class(type_name))
         out.setdefault(topic, []).append(deserialize_message(data, cls))
     return bag, out
 
@@ -58,7 +58,7 @@ def stride_from_bag(path, params):
     x = np.array([units.state_model(m.position, m.velocity)[1] for m in starts])
     u = np.array([units.u_from_torque(m.effort[0]) for m in msgs.get("/hip_torque_cmd", [])])
     p = np.array([units.p_from_impulse(m.vector.x) for m in msgs.get("/heel_impulse_cmd", [])])
-    strikes = [R.stamp_ns(m.header.stamp) for m in msgs.get("/heel_strike", [])]
+    strikes = [node_support.stamp_ns(m.header.stamp) for m in msgs.get("/heel_strike", [])]
     return x, u, p, strikes, msgs
 
 
@@ -132,7 +132,7 @@ def test_bag_metadata_and_foreign_decoder(tmp_path):
             assert channel.metadata["topic_type_hash"].startswith("RIHS01_"), channel.topic
             assert yaml.safe_load(channel.metadata["offered_qos_profiles"]), channel.topic
             if channel.topic == "/joint_states":
-                assert list(decoded.name) == list(C.JOINT_NAMES)
+                assert list(decoded.name) == list(contract.JOINT_NAMES)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert counts == {"/" + t.lstrip("/"): n for t, n in rep.recorded.items() if n}, \
         (counts, rep.recorded)
@@ -152,7 +152,7 @@ def test_same_parameters_same_messages(tmp_path):
         path = str(tmp_path / f"d{i}.mcap")
         run(params, RunSettings(steps=8), bag=path, domain_id=21 + i, progress=False, stop=_stop())
         by_topic: dict[str, list[bytes]] = {}
-        for topic, _t, _log, _pub, data in B.iter_messages(path):
+        for topic, _t, _log, _pub, data in iter_messages(path):
             by_topic.setdefault(topic, []).append(data)
         contents.append(by_topic)
     assert contents[0].keys() == contents[1].keys()
@@ -167,8 +167,8 @@ def test_same_parameters_same_messages(tmp_path):
 # -- parameters ---------------------------------------------------------------------------
 def test_live_parameter_updates_are_validated():
     from rclpy.parameter import Parameter
-    from biped_sim.simulator_node import SimulatorNode
-    ctx = R.init_context([], 23)
+    from biped_sim.ros.simulator_node import SimulatorNode
+    ctx = node_support.init_context([], 23)
     try:
         node = SimulatorNode(context=ctx)
         bad = node.set_parameters([Parameter("hip_mass", value=-1.0)])[0]
@@ -189,9 +189,9 @@ def _env(domain: int) -> dict:
 
 
 @pytest.mark.parametrize("module,arg,needle", [
-    ("biped_sim.simulator_node", "hip_mass:=-1.0", "hip_mass"),
-    ("biped_sim.simulator_node", "plant:=quadratic", "plant"),
-    ("biped_sim.simulator_node", "steps:=1.5", "steps"),
+    ("biped_sim.ros.simulator_node", "hip_mass:=-1.0", "hip_mass"),
+    ("biped_sim.ros.simulator_node", "plant:=quadratic", "plant"),
+    ("biped_sim.ros.simulator_node", "steps:=1.5", "steps"),
     ("biped_controller.controller_node", "impulse_gain_a:=-3", "impulse_gain_a"),
     ("biped_controller.controller_node", "torque_law:=magic", "torque_law"),
 ])
@@ -211,7 +211,7 @@ def test_bad_run_flags_are_one_line_exit_2(tmp_path):
                          [["--params-file", str(tmp_path / "none.yaml")], "none.yaml"],
                          [["--bag", str(tmp_path)], "directory"],
                          [["--domain-id", "999"], "999"]):
-        r = subprocess.run([sys.executable, "-m", "biped_sim.cli", "run", *args],
+        r = subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "run", *args],
                            capture_output=True, text=True, env=_env(25), timeout=60)
         assert r.returncode == 2, (args, r.returncode, r.stderr)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -220,13 +220,13 @@ def test_bad_run_flags_are_one_line_exit_2(tmp_path):
 
 # -- the entrypoint in subprocesses ----------------------------------------------------------
 def _run_cli(args, domain, timeout=120):
-    return subprocess.run([sys.executable, "-m", "biped_sim.cli", "run", "--json",
+    return subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "run", "--json",
                            "--domain-id", str(domain), *args],
                           capture_output=True, text=True, env=_env(domain), timeout=timeout)
 
 
 def _assert_complete_bag(path, steps):
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     assert not bag.recovered, bag.recovery_note
     run_meta = bag.metadata.get("biped_walker/run", {})
     assert run_meta.get("state") == "done", run_meta
@@ -260,7 +260,7 @@ def test_two_runs_at_once_do_not_interfere(tmp_path):
     for i, a in enumerate((117.0, 118.5)):
         path = tmp_path / f"r{i}.mcap"
         procs.append((a, path, subprocess.Popen(
-            [sys.executable, "-m", "biped_sim.cli", "run", "--json", "--domain-id", str(28 + i),
+            [sys.executable, "-m", "biped_sim.app.cli", "run", "--json", "--domain-id", str(28 + i),
              "--steps", "40", "--law", "exact", "--a", str(a), "--bag", str(path)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(28 + i))))
     for a, path, pr in procs:
@@ -289,7 +289,7 @@ def _wait_for_file(path, min_bytes, timeout=60.0):
 def test_signal_to_run_finalizes_the_bag(tmp_path, sig, processes):
     path = tmp_path / "long.mcap"
     domain = 30 + 2 * int(processes) + int(sig == signal.SIGTERM)
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.cli", "run", "--json",
+    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.app.cli", "run", "--json",
                            "--domain-id", str(domain), "--steps", "1000000", "--law", "exact",
                            "--real-time", "20", "--bag", str(path)]
                           + (["--processes"] if processes else []),
@@ -304,7 +304,7 @@ def test_signal_to_run_finalizes_the_bag(tmp_path, sig, processes):
     assert pr.returncode == (130 if sig == signal.SIGINT else 143), (pr.returncode, err)
     rep = json.loads(out)
     assert rep["state"] == "stopped", rep
-    bag = B.open_bag(str(path))
+    bag = open_bag(str(path))
     assert not bag.recovered, bag.recovery_note
     assert bag.metadata["biped_walker/run"]["state"] == "stopped", bag.metadata["biped_walker/run"]
     assert bag.topics["/step_summary"].count == rep["steps_walked"], rep
@@ -313,7 +313,7 @@ def test_signal_to_run_finalizes_the_bag(tmp_path, sig, processes):
 def _signal_a_child(tmp_path, domain, module, sig, extra=()):
     """A long --processes run; ``sig`` to its child ``module`` once it records; its report."""
     path = tmp_path / "child.mcap"
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.cli", "run", "--json", "--processes",
+    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.app.cli", "run", "--json", "--processes",
                            "--domain-id", str(domain), "--steps", "1000000", "--real-time", "20",
                            "--law", "exact", "--bag", str(path), *extra],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(domain))
@@ -327,12 +327,12 @@ def _signal_a_child(tmp_path, domain, module, sig, extra=()):
     finally:
         if pr.poll() is None:
             pr.kill()
-    return pr.returncode, json.loads(out), B.open_bag(str(path))
+    return pr.returncode, json.loads(out), open_bag(str(path))
 
 
 def test_sigterm_to_the_simulator_process_ends_the_run(tmp_path):
     """SIGTERM to a node process (the simulator child of a --processes run)."""
-    code, rep, bag = _signal_a_child(tmp_path, 34, "biped_sim.simulator_node", signal.SIGTERM)
+    code, rep, bag = _signal_a_child(tmp_path, 34, "biped_sim.ros.simulator_node", signal.SIGTERM)
     assert rep["state"] == "stopped" and "SIGTERM" in rep["message"], rep
     assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
 
@@ -354,7 +354,7 @@ def test_controller_that_dies_times_out_and_the_bag_is_finalized(tmp_path):
 
 
 def test_controller_that_never_comes():
-    r = subprocess.run([sys.executable, "-m", "biped_sim.simulator_node", "--ros-args",
+    r = subprocess.run([sys.executable, "-m", "biped_sim.ros.simulator_node", "--ros-args",
                         "-p", "startup_timeout:=1.0"], capture_output=True, text=True,
                        env=_env(36), timeout=60)
     assert r.returncode == 1, (r.returncode, r.stderr)
@@ -365,20 +365,20 @@ def test_a_silent_controller_times_out():
     """A peer that matches the command topics but never answers: command_timeout."""
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
-    from biped_sim.simulator_node import SimulatorNode
+    from biped_sim.ros.simulator_node import SimulatorNode
     from rclpy.parameter import Parameter
-    ctx = R.init_context([], 37)
+    ctx = node_support.init_context([], 37)
     try:
         sim = SimulatorNode(context=ctx, parameter_overrides=[Parameter("command_timeout", value=0.5)])
         mute = rclpy.create_node("mute_controller", context=ctx)
-        mute.create_publisher(JointState, C.HIP_TORQUE_CMD, R.qos(C.HIP_TORQUE_CMD))
-        mute.create_publisher(Vector3Stamped, C.HEEL_IMPULSE_CMD, R.qos(C.HEEL_IMPULSE_CMD))
-        mute.create_subscription(JointState, C.JOINT_STATES, lambda m: None, R.qos(C.JOINT_STATES))
-        mute.create_subscription(JointState, C.HEEL_STRIKE, lambda m: None, R.qos(C.HEEL_STRIKE))
-        ex = R.make_executor(ctx)
+        mute.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD))
+        mute.create_publisher(Vector3Stamped, contract.HEEL_IMPULSE_CMD, node_support.qos(contract.HEEL_IMPULSE_CMD))
+        mute.create_subscription(JointState, contract.JOINT_STATES, lambda m: None, node_support.qos(contract.JOINT_STATES))
+        mute.create_subscription(JointState, contract.HEEL_STRIKE, lambda m: None, node_support.qos(contract.HEEL_STRIKE))
+        ex = node_support.make_executor(ctx)
         ex.add_node(sim)
         ex.add_node(mute)
-        assert R.spin_until(ex, lambda: sim.finished, timeout=30.0), "simulator did not give up"
+        assert node_support.spin_until(ex, lambda: sim.finished, timeout=30.0), "simulator did not give up"
         assert sim.outcome["state"] == "timeout", sim.outcome
         assert sim.outcome["message"].startswith("step 0: no hip_torque_cmd within command_timeout=0.5 s")
         for n in (sim, mute):
@@ -388,7 +388,7 @@ def test_a_silent_controller_times_out():
 
 
 def test_an_exception_in_the_run_still_finalizes_the_bag(tmp_path, monkeypatch):
-    from biped_sim import simulator_node
+    from biped_sim.ros import simulator_node
     calls = {"n": 0}
     original = simulator_node.SimulatorNode._summary
 
@@ -402,7 +402,7 @@ def test_an_exception_in_the_run_still_finalizes_the_bag(tmp_path, monkeypatch):
     with pytest.raises(Exception, match="injected failure"):
         run(WalkerParams(torque_law="exact"), RunSettings(steps=20), bag=path, domain_id=38,
             progress=False, stop=_stop())
-    bag = B.open_bag(path)
+    bag = open_bag(path)
     assert not bag.recovered, bag.recovery_note
     assert bag.topics["/step_summary"].count == 4, bag.topics["/step_summary"]
     assert "biped_walker/run" in bag.metadata
@@ -440,7 +440,7 @@ def test_nodes_as_console_scripts(tmp_path):
 def test_sigkill_during_recording_is_recovered_and_analyze_says_so(tmp_path):
     """A recorder killed with SIGKILL cannot finalize: the bag is read up to its last chunk."""
     path = tmp_path / "killed.mcap"
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.cli", "run", "--domain-id", "9",
+    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.app.cli", "run", "--domain-id", "9",
                            "--steps", "1000000", "--law", "exact", "--bag", str(path)],
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(9))
     try:
@@ -448,7 +448,7 @@ def test_sigkill_during_recording_is_recovered_and_analyze_says_so(tmp_path):
     finally:
         pr.kill()
         pr.wait()
-    r = subprocess.run([sys.executable, "-m", "biped_sim.cli", "analyze", str(path), "--json"],
+    r = subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "analyze", str(path), "--json"],
                        capture_output=True, text=True, env=_env(9), timeout=120)
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)

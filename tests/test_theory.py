@@ -3,9 +3,9 @@ import math
 
 import pytest
 
-from biped_sim.params import WalkerParams
-from biped_sim.plants import midstance_speed
-from biped_sim.theory import (a1, feasible_a_range, fixed_points, period2_points, stride_map,
+from biped_sim.model.params import WalkerParams
+from biped_sim.model.plants import midstance_speed
+from biped_sim.theory.closed_form import (a1, feasible_a_range, fixed_points, period2_points, stride_map,
                               stride_map_slope, theory)
 
 P = WalkerParams()

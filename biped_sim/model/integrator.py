@@ -187,7 +187,7 @@ def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
     Parameters
     ----------
     plant : int
-        0 linear (7), 1 cubic (25), 2 nonlinear (1) (see :func:`biped_sim.plants.plant_id`).
+        0 linear (7), 1 cubic (25), 2 nonlinear (1) (see :func:`biped_sim.model.plants.plant_id`).
     state : ndarray, shape (4,)
         Step-start state ``(theta, theta_dot, gamma, gamma_dot)``.
     u : float
@@ -215,7 +215,7 @@ def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
 
 def _linear_strike(state: np.ndarray, u: float, beta: float, t_max: float):
     """Closed-form swing phase of the linear plant (10)-(11), general start state."""
-    from .plants import linear_state, linear_strike_time
+    from biped_sim.model.plants import linear_state, linear_strike_time
     th0, thd0 = float(state[0]), float(state[1])
     if not (math.isfinite(u) and all(math.isfinite(float(v)) for v in state)):
         return NOT_FINITE, 0.0, np.array(state, dtype=float)

@@ -15,10 +15,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import integrator
-from .hybrid import StepInfeasible, impact, swing
-from .params import WalkerParams
-from .theory import fixed_points
+from biped_sim.model import integrator
+from biped_sim.model.hybrid import StepInfeasible, impact, swing
+from biped_sim.model.params import WalkerParams
+from biped_sim.theory.closed_form import fixed_points
 
 TorqueLaw = Callable[[np.ndarray, WalkerParams], float]
 ImpulseLaw = Callable[[float, WalkerParams], float]

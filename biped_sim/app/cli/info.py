@@ -9,9 +9,10 @@ import json
 import sys
 from datetime import datetime, timezone
 
-from .bag import Bag, BagError, open_bag
+from biped_sim.bag.reader import Bag, open_bag
+from biped_sim.bag.format import BagError
 
-from .contract import PARAMETERS_RECORD
+from biped_sim.bag.contract import PARAMETERS_RECORD
 
 
 def _iso(ns: int) -> str:

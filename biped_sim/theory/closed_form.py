@@ -6,7 +6,7 @@ Notation: ``S = sin(beta)/(l m_H)``, ``cb = cos(beta)``. The stride map (13) is
 
 Physical feasibility ("a step that cannot be walked", MODEL.md): a step from
 ``(beta/2, x, -beta/2, .)`` gets over midstance iff ``|x| > x_crit`` with ``x < 0``, where
-``x_crit`` comes from the stance energy (:func:`biped_sim.plants.midstance_speed`); for the
+``x_crit`` comes from the stance energy (:func:`biped_sim.model.plants.midstance_speed`); for the
 linear plant ``x_crit = beta/2``, i.e. the paper's condition (16) ``2 x + beta < 0``. The paper
 checks (16) for the period-1 point only; :func:`feasible_a_range` checks it for every point of
 the orbit.
@@ -19,8 +19,8 @@ from typing import Optional
 
 from scipy.optimize import brentq
 
-from .params import WalkerParams
-from .plants import midstance_speed
+from biped_sim.model.params import WalkerParams
+from biped_sim.model.plants import midstance_speed
 
 
 def _nan_to_none(v: Optional[float]) -> Optional[float]:

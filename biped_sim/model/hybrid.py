@@ -20,9 +20,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import integrator
-from .params import WalkerParams
-from .plants import plant_id
+from biped_sim.model import integrator
+from biped_sim.model.params import WalkerParams
+from biped_sim.model.plants import plant_id
 
 TorqueLaw = Callable[[np.ndarray, WalkerParams], float]
 ImpulseLaw = Callable[[float, WalkerParams], float]

@@ -1,15 +1,15 @@
 """The paper's Figs 6-12 (and a return-map cobweb and a stick-figure strip) from recorded bags.
 
 Every figure of a simulated gait is drawn from an MCAP bag recorded through the ROS nodes
-(``biped_sim.run.run``: simulator, controller and recorder in one process): the samples on
+(``biped_sim.app.run.run``: simulator, controller and recorder in one process): the samples on
 ``joint_states``, the pre-impact states on ``heel_strike`` and the commands on
 ``hip_torque_cmd`` / ``heel_impulse_cmd``, converted back to the paper's normalised units with
-:mod:`biped_sim.units`. Fig 8 (a bifurcation diagram of the stride map (13)) comes from
-:mod:`biped_sim.bifurcation`, with the step starts of the recorded walks laid over it.
+:mod:`biped_sim.model.units`. Fig 8 (a bifurcation diagram of the stride map (13)) comes from
+:mod:`biped_sim.theory.bifurcation`, with the step starts of the recorded walks laid over it.
 
 No pyplot and no backend choice here (``matplotlib.figure.Figure`` only); the CLI selects Agg.
 No rclpy at import: :func:`read_walk` imports the message classes and
-``rclpy.serialization`` when it is called, :func:`record` imports :mod:`biped_sim.run`.
+``rclpy.serialization`` when it is called, :func:`record` imports :mod:`biped_sim.app.run`.
 
 Figures (file names under ``out``):
 
@@ -23,7 +23,7 @@ fig10.png       their time series (Fig 10)
 fig11.png       cubic plant (25) limit cycle at a = 117, linear gait overlaid (Fig 11)
 fig12.png       its time series (Fig 12)
 fig_cobweb.png  return map x_k -> x_{k+1} with cobwebs of the recorded walks
-fig_stick.png   stick-figure strip of the period-1 gait (legs from :mod:`biped_sim.kinematics`)
+fig_stick.png   stick-figure strip of the period-1 gait (legs from :mod:`biped_sim.model.kinematics`)
 ============== =============================================================================
 """
 from __future__ import annotations
@@ -38,10 +38,10 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from . import kinematics
-from . import params as P
-from .theory import fixed_points, period2_points, feasible_a_range, a1 as a1_of, stride_map
-from .units import NS_PER_S, Units
+from biped_sim.model import kinematics
+from biped_sim.model.params import RunSettings, WalkerParams, specs
+from biped_sim.theory.closed_form import fixed_points, period2_points, feasible_a_range, a1 as a1_of, stride_map
+from biped_sim.model.units import NS_PER_S, Units
 
 __all__ = ["FiguresError", "Scenario", "Walk", "SCENARIOS", "FIGURES", "read_walk", "record",
            "make_figures", "scenario_params"]
@@ -81,7 +81,7 @@ class Scenario:
 
 def _period2_start(a: float) -> float:
     """x04 of (22) at gain ``a`` (c, beta of section 4): the lower point of the period-2 orbit."""
-    return period2_points(P.WalkerParams(impulse_gain_a=a))[1]
+    return period2_points(WalkerParams(impulse_gain_a=a))[1]
 
 
 SCENARIOS = {
@@ -98,8 +98,8 @@ SCENARIOS = {
 }
 
 
-def scenario_params(name: str) -> P.WalkerParams:
-    return P.WalkerParams().replace(**SCENARIOS[name].overrides)
+def scenario_params(name: str) -> WalkerParams:
+    return WalkerParams().replace(**SCENARIOS[name].overrides)
 
 
 # -- reading a bag ----------------------------------------------------------------------------
@@ -115,7 +115,7 @@ class Walk:
     """
 
     path: str
-    params: P.WalkerParams
+    params: WalkerParams
     settings: dict
     t: np.ndarray
     s: np.ndarray
@@ -170,17 +170,17 @@ def read_walk(path: str) -> Walk:
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
 
-    from . import contract as C
-    from .bag import iter_messages, open_bag
+    from biped_sim.bag import contract
+    from biped_sim.bag.reader import iter_messages, open_bag
 
     bag = open_bag(path)
-    meta = bag.metadata.get(C.PARAMETERS_RECORD)
+    meta = bag.metadata.get(contract.PARAMETERS_RECORD)
     if meta is None:
         raise FiguresError(f"{path}: no biped_walker/parameters metadata "
                            "(not a biped-walk run bag)")
-    walker_names = {s["name"] for s in P.specs(P.WalkerParams)}
-    decoded = C.decode_parameters(meta)
-    params = P.WalkerParams.from_mapping({k: v for k, v in decoded.items() if k in walker_names})
+    walker_names = {s["name"] for s in specs(WalkerParams)}
+    decoded = contract.decode_parameters(meta)
+    params = WalkerParams.from_mapping({k: v for k, v in decoded.items() if k in walker_names})
     settings = {k: v for k, v in meta.items() if k not in walker_names}
     units = Units.of(params)
     T = units.time
@@ -195,8 +195,8 @@ def read_walk(path: str) -> Walk:
     def absolute(name: str) -> str:      # the bag holds resolved names: /joint_states
         return name if name.startswith("/") else "/" + name
 
-    JS, HS, TQ, IM, DG = (absolute(n) for n in (C.JOINT_STATES, C.HEEL_STRIKE, C.HIP_TORQUE_CMD,
-                                                 C.HEEL_IMPULSE_CMD, C.DIAGNOSTICS))
+    JS, HS, TQ, IM, DG = (absolute(n) for n in (contract.JOINT_STATES, contract.HEEL_STRIKE, contract.HIP_TORQUE_CMD,
+                                                 contract.HEEL_IMPULSE_CMD, contract.DIAGNOSTICS))
     for topic, _type, _log, _pub, data in iter_messages(bag, [JS, HS, TQ, IM, DG]):
         if topic == JS or topic == HS:
             m = deserialize_message(data, JointState)
@@ -213,11 +213,11 @@ def read_walk(path: str) -> Walk:
             m = deserialize_message(data, DiagnosticArray)
             for st in m.status:
                 vals = {kv.key: kv.value for kv in st.values}
-                if st.name == C.SIMULATOR_NODE and vals.get("state") in C.FINAL_STATES:
+                if st.name == contract.SIMULATOR_NODE and vals.get("state") in contract.FINAL_STATES:
                     final = (vals["state"], st.message, vals)
     rows.sort(key=lambda r: (r[0], _KIND_ORDER[r[1]]))
     if not any(r[1] == 0 for r in rows):
-        raise FiguresError(f"{path}: no step start on {C.JOINT_STATES}: nothing was walked")
+        raise FiguresError(f"{path}: no step start on {contract.JOINT_STATES}: nothing was walked")
     t = np.array([r[0] for r in rows], dtype=float) * 1e-9 / T
     s = np.array([r[2] for r in rows], dtype=float)
     kind = np.array([r[1] for r in rows], dtype=int)
@@ -255,9 +255,9 @@ def read_walk(path: str) -> Walk:
 def record(name: str, bag: str, steps: int, *, domain_id: int = 0, publish_rate: float = 100.0,
            marker_rate: float = 0.0):
     """Walk scenario ``name`` through the ROS nodes in this process, recording to ``bag``."""
-    from .run import run
+    from biped_sim.app.run import run
     params = scenario_params(name)
-    settings = P.RunSettings(steps=steps, publish_rate=publish_rate, marker_rate=marker_rate)
+    settings = RunSettings(steps=steps, publish_rate=publish_rate, marker_rate=marker_rate)
     report = run(params, settings, bag=bag, domain_id=domain_id, progress=False)
     if report.state not in ("done", "fell"):
         raise FiguresError(f"run {name}: {report.state} after {report.steps_walked} steps "
@@ -272,7 +272,7 @@ def _figure(w: float, h: float):
     return Figure(figsize=(w, h), constrained_layout=True)
 
 
-def _ptext(p: P.WalkerParams) -> str:
+def _ptext(p: WalkerParams) -> str:
     return (f"a = {p.impulse_gain_a:g}, c = {p.impulse_offset_c:g}, beta = {p.strike_angle:g} rad, "
             f"m_H = {p.hip_mass:g} kg, l = {p.leg_length:g} m")
 
@@ -422,11 +422,11 @@ def fig7(walks: dict, out: str, n_show: int = 5) -> None:
 def fig8(walks: dict, out: str, n: int = 600, hybrid: bool = True) -> None:
     from biped_controller.laws import impulse, torque_law
 
-    from . import bifurcation as B
-    base = P.WalkerParams(torque_law="exact")
+    from biped_sim.theory import bifurcation
+    base = WalkerParams(torque_law="exact")
     laws = dict(torque_law=torque_law("exact"), impulse_law=impulse) if hybrid else {}
-    full = B.sweep(base, "a", np.linspace(0.5, 300.0, n), **laws)
-    zoom = B.sweep(base, "a", np.linspace(112.0, 129.0, max(n // 2, 50)))
+    full = bifurcation.sweep(base, "a", np.linspace(0.5, 300.0, n), **laws)
+    zoom = bifurcation.sweep(base, "a", np.linspace(112.0, 129.0, max(n // 2, 50)))
     a_p1, a_p2 = feasible_a_range(base)
     fig = _figure(10, 8.5)
     ax, axz = fig.subplots(2, 1, gridspec_kw=dict(height_ratios=[1.2, 1]))
@@ -806,7 +806,7 @@ def make_figures(out: str, steps: int = 300, *, keep_bags: Optional[str] = None,
 def cmd_figures(args) -> int:
     import matplotlib
     matplotlib.use("Agg")
-    from .cliutil import domain_from_env
+    from biped_sim.app.cliutil import domain_from_env
     try:
         domain = domain_from_env() if args.domain_id is None else args.domain_id
     except ValueError as exc:

@@ -20,7 +20,7 @@ as a first derivative; the solution (10) shows it is ``theta''``):
 The stance equation never involves gamma or u: it is a conservative one-degree-of-
 freedom system with energy ``E = theta'^2 / 2 + V(theta)``.
 
-The compiled kernels in :mod:`biped_sim.integrator` implement the same formulas;
+The compiled kernels in :mod:`biped_sim.model.integrator` implement the same formulas;
 :func:`rhs` here is the plain-numpy reference they are tested against.
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .params import PLANTS
+from biped_sim.model.params import PLANTS
 
 PLANT_ID = {name: i for i, name in enumerate(PLANTS)}
 

@@ -2,7 +2,7 @@
 
 Replay
 ------
-Streams the bag (one chunk in memory at a time, :func:`biped_sim.bag.iter_messages`) and
+Streams the bag (one chunk in memory at a time, :func:`biped_sim.bag.reader.iter_messages`) and
 publishes every message's serialized CDR bytes unchanged on its topic, at the recorded timing:
 the message with log time ``t`` goes out at wall time ``t0 + (t - t_start) / rate`` (plus the
 time spent paused), ``t_start`` being the bag's start plus ``--start-offset``. Messages are
@@ -73,14 +73,16 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional, Sequence
 
-from . import contract as C
-from .bag import BagError, iter_messages, open_bag
-from .cliutil import ProgressLine, domain_from_env, number
+from biped_sim.bag import contract
+from biped_sim.bag.format import BagError
+from biped_sim.bag.qos import playback_qos
+from biped_sim.bag.reader import iter_messages, open_bag
+from biped_sim.app.cliutil import ProgressLine, domain_from_env, number
+from biped_sim.model.params import WalkerParams, check_value, coerce, range_text, spec
 
 NS = 1_000_000_000
 DEFAULT_CLOCK_HZ = 40.0          # rosbag2's --clock default
-ROSBAG2_DEFAULT_DEPTH = 10       # Rosbag2QoS::default_history
-PLANT_TOPICS = ("/" + C.JOINT_STATES, C.CLOCK, "/" + C.HEEL_STRIKE)
+PLANT_TOPICS = ("/" + contract.JOINT_STATES, contract.CLOCK, "/" + contract.HEEL_STRIKE)
 NODE_NAME = "biped_replay"
 
 EXAMPLES = """examples:
@@ -95,99 +97,6 @@ EXAMPLES = """examples:
 
 class ReplayError(Exception):
     """A bad replay input (bag, flag, topic): one line for the user (exit 2)."""
-
-
-# -- QoS from the bag (no rclpy) -------------------------------------------------------------
-_HIST_INT = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_REL_INT = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown",
-            4: "best_available"}
-_DUR_INT = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown",
-            4: "best_available"}
-_LIV_INT = {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown",
-            5: "best_available"}
-_INFINITE_NS = 9223372036 * NS + 854775807
-
-
-def _policy(value, by_int: dict) -> str:
-    if isinstance(value, int) and not isinstance(value, bool):
-        return by_int.get(value, "unknown")
-    return str(value).lower() if value is not None else "system_default"
-
-
-def _dur_ns(node) -> Optional[int]:
-    """A ``{sec, nsec}`` duration as ns; None for unspecified (0) or infinite."""
-    if not isinstance(node, dict):
-        return None
-    ns = int(node.get("sec", 0)) * NS + int(node.get("nsec", 0))
-    return None if ns <= 0 or ns >= _INFINITE_NS else ns
-
-
-def parse_offered_qos(text: str, topic: str) -> list[dict[str, Any]]:
-    """The ``offered_qos_profiles`` YAML of a channel as policy dicts (rosbag2 v4-v9 forms).
-
-    Keys: history, depth, reliability, durability (rmw short names), deadline_ns, lifespan_ns,
-    liveliness, liveliness_lease_duration_ns (None = unspecified or infinite).
-    """
-    import yaml
-    if not text or not text.strip():
-        return []
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BagError(f"topic {topic}: offered_qos_profiles is not YAML "
-                       f"({str(exc).splitlines()[0]})") from None
-    if doc is None:
-        return []
-    if not isinstance(doc, list) or not all(isinstance(p, dict) for p in doc):
-        raise BagError(f"topic {topic}: offered_qos_profiles is not a list of QoS mappings")
-    out = []
-    for p in doc:
-        try:
-            depth = int(p.get("depth", 0) or 0)
-        except (TypeError, ValueError):
-            raise BagError(f"topic {topic}: offered_qos_profiles depth {p.get('depth')!r} is "
-                           "not a whole number") from None
-        out.append(dict(history=_policy(p.get("history"), _HIST_INT), depth=depth,
-                        reliability=_policy(p.get("reliability"), _REL_INT),
-                        durability=_policy(p.get("durability"), _DUR_INT),
-                        deadline_ns=_dur_ns(p.get("deadline")),
-                        lifespan_ns=_dur_ns(p.get("lifespan")),
-                        liveliness=_policy(p.get("liveliness"), _LIV_INT),
-                        liveliness_lease_duration_ns=_dur_ns(p.get("liveliness_lease_duration"))))
-    return out
-
-
-def playback_qos(topic: str, qos_yaml: str) -> tuple[dict[str, Any], Optional[str]]:
-    """The policy dict to offer when playing ``topic``, and a note when it was adapted.
-
-    rosbag2's rule (see the module docstring), keeping the recorded history/depth when known.
-    """
-    default = dict(history="keep_last", depth=ROSBAG2_DEFAULT_DEPTH, reliability="reliable",
-                   durability="volatile", deadline_ns=None, lifespan_ns=None,
-                   liveliness="system_default", liveliness_lease_duration_ns=None)
-    profiles = parse_offered_qos(qos_yaml, topic)
-    if not profiles:
-        chosen, note = dict(default), "no recorded QoS: rosbag2's default offer"
-    else:
-        keys = ("reliability", "durability", "deadline_ns", "liveliness",
-                "liveliness_lease_duration_ns")
-        if all(all(p[k] == profiles[0][k] for k in keys) for p in profiles[1:]):
-            chosen, note = dict(profiles[0]), None
-        else:
-            chosen, note = dict(default), ("recorded publishers offered different QoS: "
-                                           "rosbag2's default offer")
-    for k in ("reliability", "durability"):
-        if chosen[k] not in ("reliable", "best_effort", "volatile", "transient_local"):
-            chosen[k] = default[k]
-    if chosen["history"] not in ("keep_last", "keep_all") or (
-            chosen["history"] == "keep_last" and chosen["depth"] <= 0):
-        try:
-            t = C.topic(topic.lstrip("/") if topic != C.CLOCK else topic)
-            history, depth = t.history, t.depth
-        except KeyError:
-            history, depth = "keep_last", ROSBAG2_DEFAULT_DEPTH
-        chosen["history"], chosen["depth"] = history, depth
-    return chosen, note
 
 
 def qos_profile(d: dict[str, Any]):
@@ -245,10 +154,10 @@ def select_topics(bag, opts: ReplayOptions) -> list[str]:
     chosen = [t for t in names if opts.topics is None or t in {_abs(x) for x in opts.topics}]
     chosen = [t for t in chosen if t not in {_abs(x) for x in opts.exclude_topics}]
     if opts.clock_hz is not None:
-        if opts.topics is not None and C.CLOCK in {_abs(x) for x in opts.topics}:
+        if opts.topics is not None and contract.CLOCK in {_abs(x) for x in opts.topics}:
             raise ReplayError("--clock publishes its own /clock; do not also name the recorded "
                               "/clock in --topics (choose one time source)")
-        chosen = [t for t in chosen if t != C.CLOCK]
+        chosen = [t for t in chosen if t != contract.CLOCK]
     if not chosen:
         raise ReplayError("nothing to play: the topic selection is empty; the bag holds: "
                           + known)
@@ -426,7 +335,7 @@ def replay(path: str, opts: ReplayOptions, *, controls: Optional[Controls] = Non
         start_ns + int(round(opts.playback_duration * NS)))
     window_end = bag.end_ns if end_ns is None else min(end_ns, bag.end_ns)
 
-    from . import ros_common as R
+    from biped_sim.ros import node_support
     import rclpy
     from rclpy.duration import Duration
 
@@ -434,7 +343,7 @@ def replay(path: str, opts: ReplayOptions, *, controls: Optional[Controls] = Non
     report = ReplayReport(bag=path, bag_window_s=max(window_end - start_ns, 0) / NS)
     t_begin = time.monotonic()
     try:
-        ctx = R.init_context(_ros_args(opts.remap), opts.domain_id)
+        ctx = node_support.init_context(_ros_args(opts.remap), opts.domain_id)
     except Exception as exc:       # rcl refuses a remap rule it cannot parse
         raise ReplayError(f"--remap {' '.join(opts.remap)}: not accepted by rcl "
                           f"({str(exc).splitlines()[0]})") from None
@@ -450,16 +359,16 @@ def replay(path: str, opts: ReplayOptions, *, controls: Optional[Controls] = Non
             d, note = playback_qos(t, info.qos)
             if note:
                 report.notes.append(f"{t}: {note}")
-            pubs[t] = node.create_publisher(R.msg_class(info.type), t, qos_profile(d))
+            pubs[t] = node.create_publisher(node_support.msg_class(info.type), t, qos_profile(d))
             report.qos[t] = d
             report.topic_names[t] = pubs[t].topic_name
             report.published[t] = 0
         clock_pub = None
         if opts.clock_hz is not None:
             from rosgraph_msgs.msg import Clock
-            clock_pub = node.create_publisher(Clock, C.CLOCK, R.qos(C.CLOCK))
+            clock_pub = node.create_publisher(Clock, contract.CLOCK, node_support.qos(contract.CLOCK))
             clock_msg = Clock()
-            if C.CLOCK in bag.topics:
+            if contract.CLOCK in bag.topics:
                 report.notes.append("the recorded /clock is not played: --clock publishes the "
                                     "player's own /clock")
         pacer = Pacer(opts.rate)
@@ -475,7 +384,7 @@ def replay(path: str, opts: ReplayOptions, *, controls: Optional[Controls] = Non
             if clock_pub is not None:
                 now = time.monotonic()
                 if now >= next_clock:
-                    R.set_stamp(clock_msg.clock, max(pacer.bag_now(), 0))
+                    node_support.set_stamp(clock_msg.clock, max(pacer.bag_now(), 0))
                     clock_pub.publish(clock_msg)
                     report.clock_published += 1
                     next_clock = max(next_clock + period, now)
@@ -631,7 +540,7 @@ def format_check(r: CheckReport) -> str:
 
 def bag_parameters(bag) -> dict[str, Any]:
     """The ``biped_walker/parameters`` record of a bag, values decoded (JSON or plain text)."""
-    return C.decode_parameters(bag.metadata.get(C.PARAMETERS_RECORD) or {})
+    return contract.decode_parameters(bag.metadata.get(contract.PARAMETERS_RECORD) or {})
 
 
 def _describe(topic: str, data: Optional[bytes]) -> Any:
@@ -642,7 +551,7 @@ def _describe(topic: str, data: Optional[bytes]) -> Any:
     from geometry_msgs.msg import Vector3Stamped
     from sensor_msgs.msg import JointState
     try:
-        if topic.endswith(C.HIP_TORQUE_CMD):
+        if topic.endswith(contract.HIP_TORQUE_CMD):
             m = deserialize_message(data, JointState)
             v = float(m.effort[0]) if len(m.effort) else None
         else:
@@ -660,7 +569,7 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
     """Replay the plant side of ``path`` into a live ControllerNode in lockstep; compare."""
     bag = open_bag(path)
     from biped_controller.controller_node import FIELDS
-    missing = [t for t in PLANT_TOPICS if t not in bag.topics and t != C.CLOCK]
+    missing = [t for t in PLANT_TOPICS if t not in bag.topics and t != contract.CLOCK]
     if missing:
         raise ReplayError(f"{path}: no {', '.join(missing)} topic: not a bag of `biped-walk run` "
                           "(--check-controller needs the plant side)")
@@ -668,7 +577,6 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
     recorded = bag_parameters(bag)
     if not recorded:
         report.notes.append("the bag has no biped_walker/parameters record: table defaults")
-    from . import params as P
     values: dict[str, Any] = {}
     for k in FIELDS:
         if k in overrides:
@@ -676,17 +584,17 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
         elif k in recorded:
             values[k], report.parameter_source[k] = recorded[k], "bag"
         else:
-            values[k], report.parameter_source[k] = P.spec(k)["default"], "default"
+            values[k], report.parameter_source[k] = spec(k)["default"], "default"
     try:
         for k, v in values.items():
-            values[k] = P.coerce(k, v)
-            P.check_value(k, values[k])
-        P.WalkerParams.from_mapping({k: v for k, v in values.items() if k != "integrator_step"})
+            values[k] = coerce(k, v)
+            check_value(k, values[k])
+        WalkerParams.from_mapping({k: v for k, v in values.items() if k != "integrator_step"})
     except ValueError as exc:
         raise ReplayError(f"controller parameters: {exc}") from None
     report.parameters = dict(values)
 
-    from . import ros_common as R
+    from biped_sim.ros import node_support
     import rclpy
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -698,7 +606,7 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
 
     controls = controls if controls is not None else Controls()
     t0 = time.monotonic()
-    ctx = R.init_context([], domain_id)
+    ctx = node_support.init_context([], domain_id)
     nodes = []
     try:
         ctl = ControllerNode(context=ctx, parameter_overrides=(
@@ -707,24 +615,24 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
         nodes.append(ctl)
         drv = Node("biped_replay_check", context=ctx)
         nodes.append(drv)
-        pub = {"/" + C.JOINT_STATES: drv.create_publisher(JointState, C.JOINT_STATES,
-                                                          R.qos(C.JOINT_STATES)),
-               "/" + C.HEEL_STRIKE: drv.create_publisher(JointState, C.HEEL_STRIKE,
-                                                         R.qos(C.HEEL_STRIKE)),
-               C.CLOCK: drv.create_publisher(Clock, C.CLOCK, R.qos(C.CLOCK))}
-        replies = {C.HIP_TORQUE_CMD: deque(), C.HEEL_IMPULSE_CMD: deque()}
-        subs = [drv.create_subscription(JointState, C.HIP_TORQUE_CMD,
-                                        lambda m: replies[C.HIP_TORQUE_CMD].append(m),
-                                        R.qos(C.HIP_TORQUE_CMD), raw=True),
-                drv.create_subscription(Vector3Stamped, C.HEEL_IMPULSE_CMD,
-                                        lambda m: replies[C.HEEL_IMPULSE_CMD].append(m),
-                                        R.qos(C.HEEL_IMPULSE_CMD), raw=True)]
-        ex = R.make_executor(ctx)
+        pub = {"/" + contract.JOINT_STATES: drv.create_publisher(JointState, contract.JOINT_STATES,
+                                                          node_support.qos(contract.JOINT_STATES)),
+               "/" + contract.HEEL_STRIKE: drv.create_publisher(JointState, contract.HEEL_STRIKE,
+                                                         node_support.qos(contract.HEEL_STRIKE)),
+               contract.CLOCK: drv.create_publisher(Clock, contract.CLOCK, node_support.qos(contract.CLOCK))}
+        replies = {contract.HIP_TORQUE_CMD: deque(), contract.HEEL_IMPULSE_CMD: deque()}
+        subs = [drv.create_subscription(JointState, contract.HIP_TORQUE_CMD,
+                                        lambda m: replies[contract.HIP_TORQUE_CMD].append(m),
+                                        node_support.qos(contract.HIP_TORQUE_CMD), raw=True),
+                drv.create_subscription(Vector3Stamped, contract.HEEL_IMPULSE_CMD,
+                                        lambda m: replies[contract.HEEL_IMPULSE_CMD].append(m),
+                                        node_support.qos(contract.HEEL_IMPULSE_CMD), raw=True)]
+        ex = node_support.make_executor(ctx)
         for n in nodes:
             ex.add_node(n)
-        matched = R.spin_until(
+        matched = node_support.spin_until(
             ex, lambda: all(pub[t].get_subscription_count() >= 1 for t in
-                            ("/" + C.JOINT_STATES, "/" + C.HEEL_STRIKE))
+                            ("/" + contract.JOINT_STATES, "/" + contract.HEEL_STRIKE))
             and all(s.get_publisher_count() >= 1 for s in subs),
             controls, timeout=discovery_timeout, poll=0.02)
         if not matched:
@@ -748,7 +656,7 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
         def exchange(topic: str, step: int, stamp_ns: int) -> bool:
             """Wait for the reply on ``topic``, compare with the recorded one; False = stop."""
             q = replies[topic]
-            if not R.spin_until(ex, lambda: bool(q), controls, timeout=reply_timeout,
+            if not node_support.spin_until(ex, lambda: bool(q), controls, timeout=reply_timeout,
                                 poll=0.05):
                 if controls:
                     return False
@@ -760,7 +668,7 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
                 report.notes.append(f"step {step} {topic}: the bag has no recorded reply "
                                     "(the run ended before it was recorded): not compared")
                 return True
-            if topic == C.HIP_TORQUE_CMD:
+            if topic == contract.HIP_TORQUE_CMD:
                 report.torque_checked += 1
             else:
                 report.impulse_checked += 1
@@ -781,17 +689,17 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
             if controls:
                 break
             pub[topic].publish(data)
-            if topic == C.CLOCK:
+            if topic == contract.CLOCK:
                 continue
             m = deserialize_message(data, JointState)
             stamp = int(m.header.stamp.sec) * NS + int(m.header.stamp.nanosec)
-            if topic == "/" + C.JOINT_STATES:
+            if topic == "/" + contract.JOINT_STATES:
                 if len(m.effort) != 0:
                     continue                       # a swing sample: no reply expected
                 step += 1
-                ok = exchange(C.HIP_TORQUE_CMD, step, stamp)
+                ok = exchange(contract.HIP_TORQUE_CMD, step, stamp)
             else:
-                ok = exchange(C.HEEL_IMPULSE_CMD, max(step, 0), stamp)
+                ok = exchange(contract.HEEL_IMPULSE_CMD, max(step, 0), stamp)
             if not ok:
                 break
         report.steps = step + 1
@@ -836,7 +744,6 @@ def _remap(text: str) -> str:
 
 def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
     """The ``replay`` subcommand on the ``biped-walk`` subparsers."""
-    from . import params as P
     help_ = ("play a bag back on live topics (like ros2 bag play), or check a controller "
              "against it (--check-controller)")
     p = sub.add_parser("replay", help=help_, description=help_ + ". Pause control: SIGUSR1 "
@@ -880,10 +787,10 @@ def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
                    metavar="S", help="wall seconds to wait for each command (default 10)")
     add_param_flags(p, title="controller parameters (--check-controller; default: the bag's "
                              "biped_walker/parameters record)")
-    s = P.spec("integrator_step")
+    s = spec("integrator_step")
     p.add_argument_group("controller model").add_argument(
         "--integrator-step", dest="integrator_step", default=None, metavar="H",
-        help=f"{s['description']} [{s['unit']}]; {P.range_text('integrator_step')}".replace(
+        help=f"{s['description']} [{s['unit']}]; {range_text('integrator_step')}".replace(
             "%", "%%"))
     return p
 

@@ -27,7 +27,7 @@ def setup_environment() -> None:
 
 def config_dir() -> Path:
     """``msg_configs/``: beside the package in a source tree, else ``share/biped_walker``."""
-    here = Path(__file__).resolve().parent.parent / "msg_configs"
+    here = Path(__file__).resolve().parents[2] / "msg_configs"
     if (here / "topics.yaml").is_file():
         return here
     prefixes = os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) + [sys.prefix]
@@ -101,7 +101,7 @@ def encode_parameters(values: dict) -> dict[str, str]:
 def decode_parameters(record: dict[str, str]) -> dict:
     """Inverse of :func:`encode_parameters`; the table's string fields stay strings."""
     import json
-    from .params import WalkerParams, RunSettings, specs
+    from biped_sim.model.params import WalkerParams, RunSettings, specs
     strings = {s["name"] for t in (WalkerParams, RunSettings) for s in specs(t)
                if isinstance(s["default"], str)}
     out = {}

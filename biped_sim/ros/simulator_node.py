@@ -1,4 +1,4 @@
-"""The simulator node: a thin ROS 2 adapter around the hybrid walker (:mod:`biped_sim.hybrid`).
+"""The simulator node: a thin ROS 2 adapter around the hybrid walker (:mod:`biped_sim.model.hybrid`).
 
 Per step ``k`` (lockstep with a controller, see ``msg_configs/topics.yaml``):
 
@@ -6,7 +6,7 @@ Per step ``k`` (lockstep with a controller, see ``msg_configs/topics.yaml``):
    for ``hip_torque_cmd`` stamped with the same sim time;
 2. integrate the swing phase of the selected plant ((7), (25) or (1)) with that constant
    torque to heel strike ``2 theta + beta = 0``, located exactly
-   (:func:`biped_sim.integrator.strike`), publishing ``joint_states`` on the global sim-time
+   (:func:`biped_sim.model.integrator.strike`), publishing ``joint_states`` on the global sim-time
    grid ``t = j / publish_rate`` and ``walker_markers`` on the ``marker_rate`` grid;
 3. publish the pre-impact state on ``heel_strike`` and wait for ``heel_impulse_cmd``;
 4. apply the impact map (2)-(5) with that impulse, publish ``step_summary``, go to 1.
@@ -24,13 +24,13 @@ from typing import Any, Optional
 
 import numpy as np
 
-from . import contract as C
-from . import integrator, kinematics
-from . import params as P
-from . import ros_common as R
-from .hybrid import Swing, impact, initial_state
-from .plants import plant_id
-from .units import Units
+from biped_sim.bag import contract
+from biped_sim.model import integrator, kinematics
+from biped_sim.model.params import RunSettings, WalkerParams, specs
+from biped_sim.ros import node_support
+from biped_sim.model.hybrid import Swing, impact, initial_state
+from biped_sim.model.plants import plant_id
+from biped_sim.model.units import Units
 
 from rclpy.node import Node  # noqa: E402  (ros_common set up the environment first)
 from builtin_interfaces.msg import Time  # noqa: E402
@@ -43,7 +43,7 @@ from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 #: The table fields the simulator owns (the plant side; the laws belong to the controller).
 WALKER_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
-RUN_FIELDS = tuple(s["name"] for s in P.specs(P.RunSettings))
+RUN_FIELDS = tuple(s["name"] for s in specs(RunSettings))
 FOOTPRINTS = 8
 _NO_EFFORT = array("d")
 
@@ -53,35 +53,35 @@ OK, WARN, ERROR = 0, 1, 2          # DiagnosticStatus levels (bytes on the wire)
 class SimulatorNode(Node):
     """Integrates the plant, locates heel strike, applies the impact map; publishes sim time.
 
-    Parameters (ROS): the plant-side fields of :class:`~biped_sim.params.WalkerParams` and
-    every field of :class:`~biped_sim.params.RunSettings`, with descriptors from the table,
+    Parameters (ROS): the plant-side fields of :class:`~biped_sim.model.params.WalkerParams` and
+    every field of :class:`~biped_sim.model.params.RunSettings`, with descriptors from the table,
     plus ``wait_for`` (node names, e.g. ``[biped_recorder]``, that must subscribe to every
     published topic before step 0). Live updates are validated and apply from the next step.
     """
 
-    def __init__(self, *, context=None, parameter_overrides=None, name: str = C.SIMULATOR_NODE):
+    def __init__(self, *, context=None, parameter_overrides=None, name: str = contract.SIMULATOR_NODE):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
-        values = R.declare_table(self, WALKER_FIELDS + RUN_FIELDS)
-        self.params = R.table_values({k: values[k] for k in WALKER_FIELDS})
+        values = node_support.declare_table(self, WALKER_FIELDS + RUN_FIELDS)
+        self.params = node_support.table_values({k: values[k] for k in WALKER_FIELDS})
         try:
-            self.settings = P.RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
+            self.settings = RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
         except ValueError as exc:
-            raise R.ParamError(str(exc)) from None
+            raise node_support.ParamError(str(exc)) from None
         self.wait_for = list(self.declare_parameter("wait_for", [""]).value or [])
         self.wait_for = [n for n in self.wait_for if n]
-        R.live_update_validator(self, WALKER_FIELDS + RUN_FIELDS, self._apply_update)
+        node_support.live_update_validator(self, WALKER_FIELDS + RUN_FIELDS, self._apply_update)
         self._pending_update: Optional[dict[str, Any]] = None
 
         self.pubs = {}
-        for t in (C.JOINT_STATES, C.CLOCK, C.HEEL_STRIKE, C.STEP_SUMMARY, C.MARKERS, C.DIAGNOSTICS):
-            self.pubs[t] = self.create_publisher(R.msg_class(C.topic(t).type), t, R.qos(t))
+        for t in (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY, contract.MARKERS, contract.DIAGNOSTICS):
+            self.pubs[t] = self.create_publisher(node_support.msg_class(contract.topic(t).type), t, node_support.qos(t))
         self.published = {t: 0 for t in self.pubs}
         self.torque_sub = self.create_subscription(
-            JointState, C.HIP_TORQUE_CMD, self.torque_callback, R.qos(C.HIP_TORQUE_CMD))
+            JointState, contract.HIP_TORQUE_CMD, self.torque_callback, node_support.qos(contract.HIP_TORQUE_CMD))
         self.impulse_sub = self.create_subscription(
-            Vector3Stamped, C.HEEL_IMPULSE_CMD, self.impulse_callback, R.qos(C.HEEL_IMPULSE_CMD))
+            Vector3Stamped, contract.HEEL_IMPULSE_CMD, self.impulse_callback, node_support.qos(contract.HEEL_IMPULSE_CMD))
         self.diag_sub = self.create_subscription(
-            DiagnosticArray, C.DIAGNOSTICS, self.diagnostics_callback, R.qos(C.DIAGNOSTICS))
+            DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS))
         from rclpy.clock import Clock as RosClock, ClockType
         self.tick_timer = self.create_timer(0.01, self.tick_callback,
                                             clock=RosClock(clock_type=ClockType.STEADY_TIME))
@@ -116,8 +116,8 @@ class SimulatorNode(Node):
         self.pid = plant_id(self.params.plant)
 
     def _apply_update(self, values: dict[str, Any]) -> None:
-        params = P.WalkerParams.from_mapping({k: values[k] for k in WALKER_FIELDS})
-        settings = P.RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
+        params = WalkerParams.from_mapping({k: values[k] for k in WALKER_FIELDS})
+        settings = RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
         self._pending_update = dict(params=params, settings=settings)
 
     def _take_update(self) -> None:
@@ -130,7 +130,7 @@ class SimulatorNode(Node):
     # -- publishing --------------------------------------------------------------------
     def _templates(self) -> None:
         self.js = JointState()
-        self.js.name = list(C.JOINT_NAMES)
+        self.js.name = list(contract.JOINT_NAMES)
         self.clock_msg = Clock()
         leg_colors = (ColorRGBA(r=0.15, g=0.45, b=0.85, a=1.0), ColorRGBA(r=0.9, g=0.45, b=0.1, a=1.0))
         self.leg_colors = leg_colors
@@ -163,12 +163,12 @@ class SimulatorNode(Node):
         self.published[topic] += 1
 
     def _pub_clock(self, ns: int) -> None:
-        R.set_stamp(self.clock_msg.clock, ns)
-        self._pub(C.CLOCK, self.clock_msg)
+        node_support.set_stamp(self.clock_msg.clock, ns)
+        self._pub(contract.CLOCK, self.clock_msg)
 
     def _joint_state(self, topic: str, ns: int, state, torque_nm: Optional[float]) -> None:
         js = self.js
-        R.set_stamp(js.header.stamp, ns)
+        node_support.set_stamp(js.header.stamp, ns)
         pos, vel = self.units.state_si(state)
         # array.array: the generated setters take it as is (a list is checked element-wise)
         js.position, js.velocity = array("d", pos), array("d", vel)
@@ -183,7 +183,7 @@ class SimulatorNode(Node):
         sx, sz = kinematics.swing_foot(th, ga, self.foot_x, l)
         ground, legs, hip, feet = self.markers
         for m in self.markers:
-            R.set_stamp(m.header.stamp, ns)
+            node_support.set_stamp(m.header.stamp, ns)
         g0, g1 = ground.points
         g0.x, g1.x = hx - 3.0, hx + 3.0
         p0, p1, p2, p3 = legs.points
@@ -196,7 +196,7 @@ class SimulatorNode(Node):
             feet.points = [Point(x=x, z=0.005) for x in self.footprints[-FOOTPRINTS:]]
             self._colored_step = self.k
         hip.pose.position.x, hip.pose.position.z = hx, hz
-        self._pub(C.MARKERS, self.marker_array)
+        self._pub(contract.MARKERS, self.marker_array)
 
     def publish_status(self, level: int, state: str, message: str,
                        extra: Optional[dict[str, Any]] = None) -> None:
@@ -204,16 +204,16 @@ class SimulatorNode(Node):
         for key, val in (extra or {}).items():
             values.append(KeyValue(key=key, value=str(val)))
         arr = DiagnosticArray()
-        R.set_stamp(arr.header.stamp, self.units.stamp_ns(self.t_n))
+        node_support.set_stamp(arr.header.stamp, self.units.stamp_ns(self.t_n))
         arr.status = [DiagnosticStatus(level=bytes([level]), name=self.get_name(), message=message,
                                        hardware_id="biped_walker", values=values)]
-        self._pub(C.DIAGNOSTICS, arr)
+        self._pub(contract.DIAGNOSTICS, arr)
 
     # -- the walk ----------------------------------------------------------------------
     def _peers_ready(self) -> bool:
         need = len(self.wait_for)
         for topic, pub in self.pubs.items():
-            required = need + (1 if topic in (C.JOINT_STATES, C.HEEL_STRIKE) else 0)
+            required = need + (1 if topic in (contract.JOINT_STATES, contract.HEEL_STRIKE) else 0)
             if pub.get_subscription_count() < required:
                 return False
         for name in self.wait_for:
@@ -234,7 +234,7 @@ class SimulatorNode(Node):
             return
         ns = self.units.stamp_ns(self.t_n)
         self._pub_clock(ns)
-        self._joint_state(C.JOINT_STATES, ns, self.state, None)
+        self._joint_state(contract.JOINT_STATES, ns, self.state, None)
         self._markers(ns, self.state)
         self._await("torque", ns)
 
@@ -246,9 +246,9 @@ class SimulatorNode(Node):
     def torque_callback(self, msg: JointState) -> None:
         if self.finished:
             return
-        if self.phase != "torque" or R.stamp_ns(msg.header.stamp) != self.awaited_ns:
+        if self.phase != "torque" or node_support.stamp_ns(msg.header.stamp) != self.awaited_ns:
             self.get_logger().warn(f"ignored a hip torque command stamped "
-                                   f"{R.stamp_ns(msg.header.stamp)} ns (phase {self.phase})")
+                                   f"{node_support.stamp_ns(msg.header.stamp)} ns (phase {self.phase})")
             return
         torque = float(msg.effort[0]) if len(msg.effort) == 1 else math.nan
         u = self.units.u_from_torque(torque)
@@ -308,7 +308,7 @@ class SimulatorNode(Node):
             self.queue.pop()
             if joint:
                 self._pub_clock(ns)
-                self._joint_state(C.JOINT_STATES, ns, state, torque_nm)
+                self._joint_state(contract.JOINT_STATES, ns, state, torque_nm)
             else:
                 self._markers(ns, state)
         status, tau, y, u = self.swing_result
@@ -323,15 +323,15 @@ class SimulatorNode(Node):
             return
         ns = self.units.stamp_ns(self.t_n + tau)
         self._pub_clock(ns)
-        self._joint_state(C.HEEL_STRIKE, ns, y, u * self.units.torque)
+        self._joint_state(contract.HEEL_STRIKE, ns, y, u * self.units.torque)
         self._await("impulse", ns)
 
     def impulse_callback(self, msg: Vector3Stamped) -> None:
         if self.finished:
             return
-        if self.phase != "impulse" or R.stamp_ns(msg.header.stamp) != self.awaited_ns:
+        if self.phase != "impulse" or node_support.stamp_ns(msg.header.stamp) != self.awaited_ns:
             self.get_logger().warn(f"ignored a heel impulse command stamped "
-                                   f"{R.stamp_ns(msg.header.stamp)} ns (phase {self.phase})")
+                                   f"{node_support.stamp_ns(msg.header.stamp)} ns (phase {self.phase})")
             return
         p = self.units.p_from_impulse(float(msg.vector.x))
         if not math.isfinite(p):
@@ -355,11 +355,11 @@ class SimulatorNode(Node):
         T = self.units.time
         s = self.state
         msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=",".join(C.SUMMARY_FIELDS),
-                                              size=len(C.SUMMARY_FIELDS), stride=len(C.SUMMARY_FIELDS))]
+        msg.layout.dim = [MultiArrayDimension(label=",".join(contract.SUMMARY_FIELDS),
+                                              size=len(contract.SUMMARY_FIELDS), stride=len(contract.SUMMARY_FIELDS))]
         msg.data = [float(self.k), self.t_n * T, s[1] / T, s[3] / T, tau * T,
                     u * self.units.torque, p * self.units.impulse, float(s[0]), float(s[2])]
-        self._pub(C.STEP_SUMMARY, msg)
+        self._pub(contract.STEP_SUMMARY, msg)
 
     def diagnostics_callback(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -383,15 +383,15 @@ class SimulatorNode(Node):
                 self.publish_status(OK, "walking", f"walking {self.settings.steps} steps")
                 self._begin_step()
             elif now > self.deadline:
-                self.finish(ERROR, "timeout", f"no controller (publishing {C.HIP_TORQUE_CMD} and "
-                            f"{C.HEEL_IMPULSE_CMD}"
+                self.finish(ERROR, "timeout", f"no controller (publishing {contract.HIP_TORQUE_CMD} and "
+                            f"{contract.HEEL_IMPULSE_CMD}"
                             + (f") or no {', '.join(self.wait_for)}" if self.wait_for else ")")
                             + f" within startup_timeout={self.settings.startup_timeout:g} s")
         elif self.phase == "pacing" and self.pace_origin is not None:
             w0, s0 = self.pace_origin
             self._flush_queue(s0 + (now - w0) * self.settings.real_time_factor)
         elif self.phase in ("torque", "impulse") and now > self.deadline:
-            what = C.HIP_TORQUE_CMD if self.phase == "torque" else C.HEEL_IMPULSE_CMD
+            what = contract.HIP_TORQUE_CMD if self.phase == "torque" else contract.HEEL_IMPULSE_CMD
             self.finish(ERROR, "timeout", f"step {self.k}: no {what} within command_timeout="
                         f"{self.settings.command_timeout:g} s (the controller died or never came)")
 
@@ -410,9 +410,9 @@ class SimulatorNode(Node):
         self.phase = "done"
         self.queue = []
         fell = state == "fell"
-        self.published[C.DIAGNOSTICS] += 1      # the final status counts itself
+        self.published[contract.DIAGNOSTICS] += 1      # the final status counts itself
         counts = dict(self.published)
-        self.published[C.DIAGNOSTICS] -= 1
+        self.published[contract.DIAGNOSTICS] -= 1
         self.outcome = dict(state=state, message=message, steps_walked=self.k, fell=fell,
                             fall_step=self.k if fell else None,
                             fall_reason=message if fell else None, published=counts)
@@ -429,14 +429,14 @@ class SimulatorNode(Node):
         from rclpy.duration import Duration
         ok = True
         for topic, pub in self.pubs.items():
-            if C.topic(topic).reliability == "reliable":
+            if contract.topic(topic).reliability == "reliable":
                 ok &= bool(pub.wait_for_all_acked(Duration(seconds=timeout)))
         return ok
 
 
 def main(args=None) -> int:
     """Console script ``biped-sim`` (``ros2 run biped_walker biped-sim --ros-args ...``)."""
-    return R.run_node(lambda ctx: SimulatorNode(context=ctx), args, "biped-sim")
+    return node_support.run_node(lambda ctx: SimulatorNode(context=ctx), args, "biped-sim")
 
 
 def entry() -> None:

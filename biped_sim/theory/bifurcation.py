@@ -2,7 +2,7 @@
 
 Pure maths on numpy; no matplotlib at import (:func:`plot` imports it lazily and does not use
 pyplot), no ROS. The torque and impulse laws of the simulated sweep are passed in as
-arguments, as for :func:`biped_sim.hybrid.walk`.
+arguments, as for :func:`biped_sim.model.hybrid.walk`.
 
 The swept parameter ``p`` is ``a`` (gain) or ``c`` (offset) of the impulse law (6)
 ``p = a (theta_dot^-)^2 + c``. Notation: ``S = sin(beta)/(l m_H)``, ``cb = cos(beta)``.
@@ -27,7 +27,7 @@ bounded orbits need ``mu >= -2`` (and ``mu <= 1/4`` for a fixed point at all). H
     a_n = (mu_n - cb/2 + cb^2/4) / (S^2 c),     c_n = (mu_n - cb/2 + cb^2/4) / (S^2 a).
 
 For ``n = 1``: ``a_1 = (cb^2 - 2 cb - 3) / (4 S^2 c) = (4 - (cb - 1)^2) / (-4 c S^2)``, the
-paper's (19) (:func:`biped_sim.theory.a1`). As ``c < 0``, ``mu`` falls as ``a`` grows; as
+paper's (19) (:func:`biped_sim.theory.closed_form.a1`). As ``c < 0``, ``mu`` falls as ``a`` grows; as
 ``a > 0``, ``mu`` falls as ``c`` becomes more negative: the cascade runs towards larger ``a``
 and towards more negative ``c``.
 
@@ -68,8 +68,8 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 from scipy.optimize import brentq
 
-from .params import WalkerParams
-from .plants import midstance_speed
+from biped_sim.model.params import WalkerParams
+from biped_sim.model.plants import midstance_speed
 
 PARAMS = {"a": "impulse_gain_a", "c": "impulse_offset_c"}
 
@@ -392,13 +392,13 @@ def hybrid_lyapunov(result, start: int, stop: int) -> float:
 def hybrid_sweep(params: WalkerParams, param: str, values: np.ndarray, torque_law: TorqueLaw,
                  impulse_law: ImpulseLaw, transient: int, keep: int, *, tol: float = 1e-6,
                  progress: Optional[Callable[[int], None]] = None) -> list[dict]:
-    """Walk ``transient + keep`` steps (:func:`biped_sim.hybrid.walk`) at every swept value.
+    """Walk ``transient + keep`` steps (:func:`biped_sim.model.hybrid.walk`) at every swept value.
 
     Per value: ``period`` (of the kept ``x_k``, None if aperiodic or fell), ``fell``,
     ``fall_step``, ``fall_reason``, ``steps_walked``, ``lyapunov`` (NaN if it fell) and
     ``points`` (the kept ``x_k``, None if it fell).
     """
-    from .hybrid import walk
+    from biped_sim.model.hybrid import walk
     name = _field(param)
     out = []
     for i, v in enumerate(np.asarray(values, dtype=float)):

@@ -1,6 +1,6 @@
 """The numbers printed in the paper's section 4, as data records.
 
-Each record: the quantity (a key of :meth:`biped_sim.theory.Theory.to_json`), the printed
+Each record: the quantity (a key of :meth:`biped_sim.theory.closed_form.Theory.to_json`), the printed
 value, the tolerance the printed digits allow (half a unit in the last printed place), the
 place it is printed, and -- where our closed form does not reproduce it -- the verdict with
 its evidence. A misprint is marked here, in place, never deleted. Tests

@@ -6,7 +6,7 @@ by receive time and writes it; the entrypoint calls it between spins, a standalo
 in its own loop. (rclpy's EventsExecutor cannot deliver ``MessageInfo`` to a callback; this
 way receive and source times are exact, and the subscriptions' keep_all history holds a burst.)
 
-Serialized CDR bytes go to :class:`biped_sim.bag.BagWriter` with
+Serialized CDR bytes go to :class:`biped_sim.bag.writer.BagWriter` with
 ``log_time`` = receive time and ``publish_time`` = the publisher's source time; each channel
 carries the publisher's offered QoS and ``topic_type_hash`` (from the graph, at the first
 message). The run's parameters are a metadata record ``biped_walker/parameters``; how the
@@ -22,9 +22,10 @@ from __future__ import annotations
 import time
 from typing import Any, Optional
 
-from . import contract as C
-from . import ros_common as R
-from .bag import BagWriter, qos_profiles_yaml
+from biped_sim.bag import contract
+from biped_sim.ros import node_support
+from biped_sim.bag.writer import BagWriter
+from biped_sim.bag.qos import qos_profiles_yaml
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
@@ -42,21 +43,21 @@ class RecorderNode(Node):
 
     def __init__(self, path: str, *, context=None, parameters: Optional[dict[str, Any]] = None,
                  compression: str = "zstd", drain_timeout: float = 5.0,
-                 name: str = C.RECORDER_NODE, parameter_overrides=None):
+                 name: str = contract.RECORDER_NODE, parameter_overrides=None):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
         self.writer = BagWriter(path, compression=compression,
                                 custom_data={"recorded_by": "biped_walker recorder_node"})
         self.path = path
         if parameters:
-            self.writer.add_metadata(C.PARAMETERS_RECORD, C.encode_parameters(parameters))
+            self.writer.add_metadata(contract.PARAMETERS_RECORD, contract.encode_parameters(parameters))
         self.channels: dict[str, int] = {}
-        self.counts: dict[str, int] = {t.name: 0 for t in C.topics()}
+        self.counts: dict[str, int] = {t.name: 0 for t in contract.topics()}
         # Two phases, so nothing the controller publishes is missed over DDS: the controller's
         # topics first; the simulator's once the controller's publishers are matched. The
         # simulator waits for this node on its own topics (its ``wait_for``) before step 0.
         self.subs = []
-        first = [t for t in C.topics() if t.publisher == C.CONTROLLER_NODE]
-        self._later = [t for t in C.topics() if t.publisher != C.CONTROLLER_NODE]
+        first = [t for t in contract.topics() if t.publisher == contract.CONTROLLER_NODE]
+        self._later = [t for t in contract.topics() if t.publisher != contract.CONTROLLER_NODE]
         for t in first:
             self._subscribe(t)
         self._last_drain = 0.0
@@ -75,8 +76,8 @@ class RecorderNode(Node):
 
     def _subscribe(self, t) -> None:
         self.subs.append((t.name, self.create_subscription(
-            R.msg_class(t.type), t.name, _never_called,
-            R.qos(t.name, keep_all=True),
+            node_support.msg_class(t.type), t.name, _never_called,
+            node_support.qos(t.name, keep_all=True),
             raw=True)))
 
     def drain(self, min_interval: float = 0.0) -> int:
@@ -108,9 +109,9 @@ class RecorderNode(Node):
     def _channel(self, topic: str) -> int:
         ch = self.channels.get(topic)
         if ch is None:
-            t = C.topic(topic)
+            t = contract.topic(topic)
             infos = [i for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))]
-            profiles = [R.qos_dict(i.qos_profile) for i in infos] or [R.qos_dict(R.qos(topic))]
+            profiles = [node_support.qos_dict(i.qos_profile) for i in infos] or [node_support.qos_dict(node_support.qos(topic))]
             type_hash = str(infos[0].topic_type_hash) if infos else ""
             ch = self.writer.add_topic(self.resolve_topic_name(topic), t.type,
                                        offered_qos_profiles=qos_profiles_yaml(profiles),
@@ -124,18 +125,18 @@ class RecorderNode(Node):
         self.writer.write(self._channel(topic), bytes(data), recv, src)
         self.counts[topic] += 1
         self.saw_simulator = True
-        if topic == C.STEP_SUMMARY:
+        if topic == contract.STEP_SUMMARY:
             self.steps_recorded += 1
             d = deserialize_message(data, Float64MultiArray).data
             self.sim_s = float(d[1] + d[4])          # t_start + tau of the step, s
-        elif topic == C.DIAGNOSTICS:
+        elif topic == contract.DIAGNOSTICS:
             msg = deserialize_message(data, DiagnosticArray)
             for st in msg.status:
                 vals = {kv.key: kv.value for kv in st.values}
-                if st.name == C.SIMULATOR_NODE and vals.get("state") in C.FINAL_STATES:
+                if st.name == contract.SIMULATOR_NODE and vals.get("state") in contract.FINAL_STATES:
                     self.final = dict(vals, message=st.message)
                     self.final_at = time.monotonic()
-                elif st.name == C.CONTROLLER_NODE and vals.get("state") in C.FINAL_STATES:
+                elif st.name == contract.CONTROLLER_NODE and vals.get("state") in contract.FINAL_STATES:
                     self.peer_finals[st.name] = vals
 
     # -- ending ------------------------------------------------------------------------
@@ -153,13 +154,13 @@ class RecorderNode(Node):
 
     def caught_up(self) -> bool:
         """Every message the simulator and the controller published is recorded."""
-        if not self.final or (self.expect_controller and C.CONTROLLER_NODE not in self.peer_finals):
+        if not self.final or (self.expect_controller and contract.CONTROLLER_NODE not in self.peer_finals):
             return False
         pub = self.published_counts()
         return all(self.counts.get(t, 0) >= n for t, n in pub.items())
 
     def simulator_gone(self) -> bool:
-        return self.saw_simulator and self.count_publishers(C.JOINT_STATES) == 0
+        return self.saw_simulator and self.count_publishers(contract.JOINT_STATES) == 0
 
     def poll(self) -> bool:
         """True when the recording is complete (and then it is closed): call between spins."""
@@ -203,7 +204,7 @@ class RecorderNode(Node):
             run.update({"published " + t: str(n) for t, n in self.published_counts().items()})
         if note:
             run["recorder_note"] = note
-        self.writer.add_metadata(C.RUN_RECORD, run)
+        self.writer.add_metadata(contract.RUN_RECORD, run)
         self.writer.close()
 
 
@@ -225,20 +226,21 @@ def main(args=None) -> int:
     parser.add_argument("--params-file", help="the nodes' ros__parameters file, stored in the bag")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     opts = parser.parse_args(ours)
-    from .bag import BagError
-    from .run import RunError, check_bag_path, read_params_file, split_values
+    from biped_sim.bag.format import BagError
+    from biped_sim.bag.writer import check_bag_path
+    from biped_sim.model.params_file import read_params_file, split_values
     try:
         path = check_bag_path(opts.bag)
         parameters = None
         if opts.params_file:
             prm, settings = split_values(read_params_file(opts.params_file))
             parameters = dict(prm.as_dict(), **settings.as_dict())
-    except (RunError, ValueError) as exc:
+    except (BagError, ValueError) as exc:
         sys.stderr.write(f"biped-record: error: {exc}\n")
         return 2
-    stop = R.StopFlag().install()
+    stop = node_support.StopFlag().install()
     domain = os.environ.get("ROS_DOMAIN_ID")
-    ctx = R.init_context(["biped-record"] + ros_args, int(domain) if domain and domain.isdigit() else None)
+    ctx = node_support.init_context(["biped-record"] + ros_args, int(domain) if domain and domain.isdigit() else None)
     node = None
     try:
         try:

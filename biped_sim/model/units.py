@@ -1,7 +1,7 @@
 """Units at the ROS boundary: the paper's normalised time against REP 103 SI units.
 
 The model (1), (7), (25) runs in normalised time ``t_n = t / T`` with ``T = sqrt(l/g)``
-(:attr:`~biped_sim.params.WalkerParams.time_scale`). On the wire (``msg_configs/topics.yaml``)
+(:attr:`~biped_sim.model.params.WalkerParams.time_scale`). On the wire (``msg_configs/topics.yaml``)
 everything is SI:
 
 - time ``t [s] = t_n T``; angular rates ``w [rad/s] = w_n / T``; angles unchanged;
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import WalkerParams
+from biped_sim.model.params import WalkerParams
 
 NS_PER_S = 1_000_000_000
 

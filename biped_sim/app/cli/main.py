@@ -1,6 +1,6 @@
 """``biped-walk``: the command-line composition root (theory, simulate, floquet, table).
 
-Every parameter flag is generated from the one parameter table (:mod:`biped_sim.params`).
+Every parameter flag is generated from the one parameter table (:mod:`biped_sim.model.params`).
 A bad input gets one line naming the value and what is accepted, and exit code 2.
 """
 from __future__ import annotations
@@ -12,9 +12,10 @@ import os
 import sys
 from typing import Any, Optional, Sequence
 
-from . import params as P
-from .cliutil import domain_from_env, number
-from .contract import setup_environment
+from biped_sim.model.params import (PLANTS, RunSettings, TORQUE_LAWS, WalkerParams, check_value,
+                                    range_text, specs)
+from biped_sim.app.cliutil import domain_from_env, number
+from biped_sim.bag.contract import setup_environment
 
 EXAMPLES = {
     "theory": """examples:
@@ -67,16 +68,16 @@ class _Parser(argparse.ArgumentParser):
 
 
 
-def add_param_flags(parser: argparse.ArgumentParser, table: type = P.WalkerParams,
+def add_param_flags(parser: argparse.ArgumentParser, table: type = WalkerParams,
                     title: str = "walker parameters (defaults: the paper's section 4)") -> None:
     """One flag per field of a parameter table (default WalkerParams), with unit and range."""
     g = parser.add_argument_group(title)
-    for s in P.specs(table):
+    for s in specs(table):
         names = ["--" + s["name"].replace("_", "-")]
         if s["flag"]:
             names.insert(0, "--" + s["flag"])
         unit = f" [{s['unit']}]" if s["unit"] else ""
-        help_ = f"{s['description']}{unit}; {P.range_text(s['name'])}; default {s['default']}"
+        help_ = f"{s['description']}{unit}; {range_text(s['name'])}; default {s['default']}"
         kw: dict[str, Any] = dict(dest=s["name"], default=None, help=help_.replace("%", "%%"))
         if s["choices"]:
             kw["choices"] = s["choices"]
@@ -85,14 +86,14 @@ def add_param_flags(parser: argparse.ArgumentParser, table: type = P.WalkerParam
         g.add_argument(*names, **kw)
 
 
-def table_args(args: argparse.Namespace, table: type = P.WalkerParams) -> dict[str, Any]:
+def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str, Any]:
     """The flags of ``table`` the user gave (unset ones are left out)."""
-    return {s["name"]: getattr(args, s["name"]) for s in P.specs(table)
+    return {s["name"]: getattr(args, s["name"]) for s in specs(table)
             if getattr(args, s["name"], None) is not None}
 
 
-def params_from_args(args: argparse.Namespace) -> P.WalkerParams:
-    return P.WalkerParams.from_mapping(table_args(args))
+def params_from_args(args: argparse.Namespace) -> WalkerParams:
+    return WalkerParams.from_mapping(table_args(args))
 
 
 _steps = number(int, 0, 10_000_000)           # steps, transients, kept iterates
@@ -123,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("floquet", "fixed point and Floquet multipliers of the simulated return map")
     p.add_argument("--json", action="store_true", help="print JSON")
     p = add("run", "walk through the ROS 2 nodes (simulator, controller, recorder) over pub/sub")
-    add_param_flags(p, P.RunSettings, "run settings (the simulator node's parameters)")
+    add_param_flags(p, RunSettings, "run settings (the simulator node's parameters)")
     p.add_argument("--params-file", metavar="YAML", help="a ros__parameters file (msg_configs/); "
                    "flags given on the command line override it")
     p.add_argument("--bag", metavar="PATH.mcap", help="record every topic to this MCAP file")
@@ -157,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", default=None,
                    help="write x_series.png, return_map.png, cobweb.png into DIR")
     _add_bifurcation_parser(add)
-    from .replay import add_parser as _add_replay_parser
+    from biped_sim.app.replay import add_parser as _add_replay_parser
     _add_replay_parser(sub, add_param_flags, _domain_id)
     p = sub.add_parser("figures", help="the paper's Figs 6-12 (and a cobweb, stick figures) "
                        "from bags recorded through the ROS nodes",
@@ -191,12 +192,12 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def cmd_theory(params: P.WalkerParams, as_json: bool) -> int:
-    from .paper import PAPER_VALUES
-    from .theory import theory
+def cmd_theory(params: WalkerParams, as_json: bool) -> int:
+    from biped_sim.theory.paper import PAPER_VALUES
+    from biped_sim.theory.closed_form import theory
     th = theory(params).to_json()
     printed = {p.quantity: p for p in PAPER_VALUES}
-    at_paper = params == P.WalkerParams(plant=params.plant, torque_law=params.torque_law,
+    at_paper = params == WalkerParams(plant=params.plant, torque_law=params.torque_law,
                                         x0=params.x0)
     if as_json:
         out = dict(th, parameters=params.as_dict())
@@ -218,12 +219,12 @@ def cmd_theory(params: P.WalkerParams, as_json: bool) -> int:
     return 0
 
 
-def cmd_simulate(params: P.WalkerParams, steps: int, step_size: Optional[float],
+def cmd_simulate(params: WalkerParams, steps: int, step_size: Optional[float],
                  as_json: bool) -> int:
     from biped_controller.laws import impulse, torque_law
 
-    from . import integrator
-    from .hybrid import walk
+    from biped_sim.model import integrator
+    from biped_sim.model.hybrid import walk
     r = walk(params, torque_law(params.torque_law), impulse, steps,
              step=step_size or integrator.DEFAULT_STEP)
     if as_json:
@@ -244,14 +245,14 @@ def cmd_simulate(params: P.WalkerParams, steps: int, step_size: Optional[float],
     return 0
 
 
-def _floquet(params: P.WalkerParams):
+def _floquet(params: WalkerParams):
     from biped_controller.laws import impulse, torque_law
 
-    from .floquet import find_fixed_point
+    from biped_sim.theory.floquet import find_fixed_point
     return find_fixed_point(params, torque_law(params.torque_law), impulse)
 
 
-def cmd_floquet(params: P.WalkerParams, as_json: bool) -> int:
+def cmd_floquet(params: WalkerParams, as_json: bool) -> int:
     res = _floquet(params).to_json()
     if as_json:
         print(json.dumps(dict(res, parameters=params.as_dict())))
@@ -269,14 +270,14 @@ def cmd_floquet(params: P.WalkerParams, as_json: bool) -> int:
     return 0
 
 
-def plant_law_table(params: P.WalkerParams, steps: int) -> list[dict]:
+def plant_law_table(params: WalkerParams, steps: int) -> list[dict]:
     """One row per plant x torque law: the walk from params.x0 and the Floquet analysis."""
     from biped_controller.laws import impulse, torque_law
 
-    from .hybrid import walk
+    from biped_sim.model.hybrid import walk
     rows = []
-    for plant in P.PLANTS:
-        for law in P.TORQUE_LAWS:
+    for plant in PLANTS:
+        for law in TORQUE_LAWS:
             q = params.replace(plant=plant, torque_law=law)
             r = walk(q, torque_law(law), impulse, steps)
             fq = _floquet(q).to_json()
@@ -286,7 +287,7 @@ def plant_law_table(params: P.WalkerParams, steps: int) -> list[dict]:
     return rows
 
 
-def cmd_table(params: P.WalkerParams, steps: int, markdown: bool, as_json: bool) -> int:
+def cmd_table(params: WalkerParams, steps: int, markdown: bool, as_json: bool) -> int:
     rows = plant_law_table(params, steps)
     if as_json:
         print(json.dumps(rows))
@@ -314,11 +315,12 @@ def cmd_table(params: P.WalkerParams, steps: int, markdown: bool, as_json: bool)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .run import RunError, format_report, read_params_file, run, split_values
+    from biped_sim.app.run import RunError, format_report, run
+    from biped_sim.model.params_file import read_params_file, split_values
     try:
         values = read_params_file(args.params_file) if args.params_file else {}
         values.update(table_args(args))
-        values.update(table_args(args, P.RunSettings))
+        values.update(table_args(args, RunSettings))
         params, settings = split_values(values)
         domain = domain_from_env() if args.domain_id is None else args.domain_id
         report = run(params, settings, bag=args.bag, processes=args.processes, domain_id=domain,
@@ -361,15 +363,15 @@ def _add_bifurcation_parser(add) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
-def cmd_bifurcation(params: P.WalkerParams, args: argparse.Namespace) -> int:
-    from . import bifurcation as B
-    name = B.PARAMS[args.param]
+def cmd_bifurcation(params: WalkerParams, args: argparse.Namespace) -> int:
+    from biped_sim.theory import bifurcation
+    name = bifurcation.PARAMS[args.param]
     lo = args.sweep_min if args.sweep_min is not None else (0.5 if args.param == "a" else -13.0)
     hi = args.sweep_max if args.sweep_max is not None else (300.0 if args.param == "a" else -0.05)
     try:
         for flag, v in (("--min", lo), ("--max", hi)):
             try:
-                P.check_value(name, v)
+                check_value(name, v)
             except ValueError as exc:
                 raise ValueError(f"{flag} {v!r}: {exc}") from None
         if not lo < hi:
@@ -400,18 +402,18 @@ def cmd_bifurcation(params: P.WalkerParams, args: argparse.Namespace) -> int:
             sys.stderr.write("\n")
         sys.stderr.flush()
 
-    res = B.sweep(params, args.param, np.linspace(lo, hi, args.sweep_n),
+    res = bifurcation.sweep(params, args.param, np.linspace(lo, hi, args.sweep_n),
                   transient=args.transient, keep=args.keep, tol=args.tol,
                   hybrid_transient=args.hybrid_transient, hybrid_keep=args.hybrid_keep,
                   progress=progress if show else None, **laws)
     if args.out:
         import matplotlib
         matplotlib.use("Agg")
-        B.plot(res, args.out)
+        bifurcation.plot(res, args.out)
     if args.json:
         print(json.dumps(res.to_json()))
     else:
-        print("\n".join(B.summary_lines(res)))
+        print("\n".join(bifurcation.summary_lines(res)))
         if args.out:
             print(f"figure: {args.out}")
     return 0
@@ -424,16 +426,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.command == "run":
         return cmd_run(args)
     if args.command == "analyze":
-        from .analysis import cmd_analyze
+        from biped_sim.app.analysis import cmd_analyze
         return cmd_analyze(args.bag, args.json, args.plots)
     if args.command == "replay":
-        from .replay import cmd_replay
+        from biped_sim.app.replay import cmd_replay
         return cmd_replay(args, table_args)
     if args.command == "figures":
-        from .figures import cmd_figures
+        from biped_sim.app.figures import cmd_figures
         return cmd_figures(args)
     if args.command == "info":
-        from .bag_info import cmd_info
+        from biped_sim.app.cli.info import cmd_info
         return cmd_info(args.bag, args.json)
     try:
         params = params_from_args(args)

@@ -1,6 +1,6 @@
 """``biped-walk analyze BAG``: the stride map of a recorded run, rebuilt from the raw topics.
 
-One streaming pass over the bag (:func:`biped_sim.bag.iter_messages`, one chunk in memory at a
+One streaming pass over the bag (:func:`biped_sim.bag.reader.iter_messages`, one chunk in memory at a
 time). Only per-step scalars are kept (a few floats per step, keyed by stamp); the swing samples
 of ``joint_states``, ``/clock`` and ``walker_markers`` are never stored (markers and clock are not
 even read). What is reconstructed, per step ``k`` (``msg_configs/topics.yaml``):
@@ -8,7 +8,7 @@ even read). What is reconstructed, per step ``k`` (``msg_configs/topics.yaml``):
 - the step start ``A_k = (theta0, x_k, gamma0, y_k)``: the ``joint_states`` message with an
   empty ``effort`` array (stamp ``S_k``; step 0 stamp 0), rates converted back to the paper's
   normalised units with the bag's own parameters (``w_n = w T``, ``T = sqrt(l/g)``,
-  :mod:`biped_sim.units`);
+  :mod:`biped_sim.model.units`);
 - ``u_k``: ``hip_torque_cmd`` stamped ``S_k``, ``effort[0]`` [N m] / (m g l);
 - the pre-impact state: ``heel_strike``, the first strike stamped after ``S_k`` (stamp ``H_k``);
 - ``tau_k = (H_k - S_k) / T``. Stamps are integer nanoseconds, each rounded from the
@@ -42,7 +42,7 @@ the data's round-off. With fewer than 4 distinct pairs (or a rank-deficient wind
 sitting on its fixed point) the fit is linear or impossible and says so (``fit.method``).
 Standard errors come from the residuals (``fit.stderr_*``).
 
-Period detection: :func:`biped_sim.bifurcation.detect_period` on the last ``PERIOD_TAIL``
+Period detection: :func:`biped_sim.theory.bifurcation.detect_period` on the last ``PERIOD_TAIL``
 values of ``x``: the smallest ``p`` whose residuals ``|x_{k+p} - x_k|`` are all
 ``<= PERIOD_TOL max(1, max|x|)`` ("settled"), or shrink geometrically in every phase
 (log-linear fit, correlation < -0.999: "converging", e.g. the slow alternating approach at
@@ -63,19 +63,20 @@ from typing import Any, Optional
 
 import numpy as np
 
-from . import contract as C
-from . import params as P
-from .bag import Bag, BagError, iter_messages, open_bag
+from biped_sim.bag import contract
+from biped_sim.model.params import RunSettings, WalkerParams, specs
+from biped_sim.bag.reader import Bag, iter_messages, open_bag
+from biped_sim.bag.format import BagError
 
 __all__ = ["AnalysisError", "Analysis", "analyze", "estimate_fixed_point", "period_of",
            "format_report", "plot", "cmd_analyze", "parse_joint_state", "parse_vector3_stamped",
            "parse_float64_multiarray", "parse_diagnostic_array", "PERIOD_TOL", "PERIOD_TAIL"]
 
-PARAMETERS_RECORD = C.PARAMETERS_RECORD
+PARAMETERS_RECORD = contract.PARAMETERS_RECORD
 RUN_RECORD = "biped_walker/run"
 PERIOD_TOL = 1e-6      # relative to max(1, max|x|), as biped-walk bifurcation's default --tol
 PERIOD_TAIL = 64       # x values examined for the period
-FINAL_STATES = C.FINAL_STATES
+FINAL_STATES = contract.FINAL_STATES
 NS = 1_000_000_000
 
 
@@ -218,20 +219,20 @@ def parse_diagnostic_array(d) -> tuple[int, list[dict]]:
 
 # -- parameters ---------------------------------------------------------------------------------
 
-def bag_parameters(bag: Bag) -> tuple[P.WalkerParams, dict[str, Any]]:
+def bag_parameters(bag: Bag) -> tuple[WalkerParams, dict[str, Any]]:
     """The walker parameters of the run (metadata ``biped_walker/parameters``) and the rest."""
     rec = bag.metadata.get(PARAMETERS_RECORD)
     if not rec:
         raise AnalysisError(f"{bag.path}: no '{PARAMETERS_RECORD}' metadata record, so the SI "
                             "values cannot be converted to the paper's units; accepted: bags "
                             "recorded by biped-walk run")
-    names = {s["name"] for s in P.specs(P.WalkerParams)}
+    names = {s["name"] for s in specs(WalkerParams)}
     walker: dict[str, Any] = {}
     other: dict[str, Any] = {}
-    for k, val in C.decode_parameters(rec).items():
+    for k, val in contract.decode_parameters(rec).items():
         (walker if k in names else other)[k] = val
     try:
-        return P.WalkerParams.from_mapping(walker), other
+        return WalkerParams.from_mapping(walker), other
     except (ValueError, TypeError) as exc:
         raise AnalysisError(f"{bag.path}: bad '{PARAMETERS_RECORD}' record: {exc}") from None
 
@@ -326,10 +327,10 @@ def period_of(x, tail: int = PERIOD_TAIL, tol: float = PERIOD_TOL,
 
     With ``fit`` (:func:`estimate_fixed_point`), a tail whose distance to the fitted fixed point
     shrinks geometrically with ``|multiplier| < 1`` is period 1 "converging" before
-    :func:`~biped_sim.bifurcation.detect_period` is asked (whose phase-wise test can read a
+    :func:`~biped_sim.theory.bifurcation.detect_period` is asked (whose phase-wise test can read a
     short alternating approach as a converging 2-cycle).
     """
-    from .bifurcation import detect_period
+    from biped_sim.theory.bifurcation import detect_period
     pts = np.asarray(x, dtype=float)[-tail:]
     out: dict[str, Any] = dict(period="aperiodic", status="aperiodic", tail=int(pts.size),
                                tol=tol, points=None, max_residual=None)
@@ -356,7 +357,7 @@ class Analysis:
     """What :func:`analyze` found; :meth:`to_json` is ``biped-walk analyze --json``."""
 
     path: str
-    params: P.WalkerParams
+    params: WalkerParams
     settings: dict
     x: np.ndarray
     y: np.ndarray
@@ -431,8 +432,8 @@ class _Lookup:
         return float(self.v[i]) if i < self.t.size and self.t[i] == key else None
 
 
-_NEEDED = (C.JOINT_STATES, C.HEEL_STRIKE, C.HIP_TORQUE_CMD, C.HEEL_IMPULSE_CMD)
-_READ = _NEEDED + (C.STEP_SUMMARY, C.DIAGNOSTICS)
+_NEEDED = (contract.JOINT_STATES, contract.HEEL_STRIKE, contract.HIP_TORQUE_CMD, contract.HEEL_IMPULSE_CMD)
+_READ = _NEEDED + (contract.STEP_SUMMARY, contract.DIAGNOSTICS)
 
 
 def analyze(path_or_bag) -> Analysis:
@@ -440,16 +441,16 @@ def analyze(path_or_bag) -> Analysis:
     bag = path_or_bag if isinstance(path_or_bag, Bag) else open_bag(path_or_bag)
     params, other = bag_parameters(bag)
     types = {_topic_key(t): i.type for t, i in bag.topics.items()}
-    contract = {t.name.lstrip("/"): t.type for t in C.topics()}
+    expected = {t.name.lstrip("/"): t.type for t in contract.topics()}
     missing = [t for t in _NEEDED if t not in types]
     if missing:
         raise AnalysisError(f"{bag.path}: no {', '.join(missing)} topic(s); accepted: a bag of "
                             "the biped_walker contract (msg_configs/topics.yaml), with "
                             + ", ".join(_NEEDED))
     for t in _READ:
-        if t in types and types[t] != contract[_topic_key(t)]:
+        if t in types and types[t] != expected[_topic_key(t)]:
             raise AnalysisError(f"{bag.path}: topic {t} has type {types[t]}; the contract "
-                                f"says {contract[_topic_key(t)]}")
+                                f"says {expected[_topic_key(t)]}")
     wanted = [name for name in bag.topics if _topic_key(name) in _READ]
     T = params.time_scale
     torque_unit = params.foot_mass * params.gravity * params.leg_length
@@ -503,7 +504,7 @@ def analyze(path_or_bag) -> Analysis:
             elif key == DG:
                 _stamp, statuses = parse_diagnostic_array(d)
                 for st in statuses:
-                    if st["name"] == C.SIMULATOR_NODE and st["values"].get("state") in FINAL_STATES:
+                    if st["name"] == contract.SIMULATOR_NODE and st["values"].get("state") in FINAL_STATES:
                         final = dict(state=st["values"]["state"], message=st["message"],
                                      step=st["values"].get("step"), level=st["level"])
             counts[key] += 1
@@ -584,7 +585,7 @@ def analyze(path_or_bag) -> Analysis:
         notes.append(f"{summary_skipped} step_summary records of another length were skipped")
     if summary_width:
         summaries = np.frombuffer(summaries, dtype=float).reshape(-1, summary_width)
-        labels = (summary_labels[0].split(",") if summary_labels else list(C.SUMMARY_FIELDS))
+        labels = (summary_labels[0].split(",") if summary_labels else list(contract.SUMMARY_FIELDS))
         col = {name: i for i, name in enumerate(labels)}
         ours = dict(t_start=None, x=x, y=np.array(ys), tau=tau, u=np.array(us), P=np.array(ps),
                     theta0=np.array(th0), gamma0=np.array(ga0))
@@ -617,11 +618,11 @@ def analyze(path_or_bag) -> Analysis:
                          "tau differs by up to the 1 ns stamp quantisation / T; the others by "
                          "the SI round trip (ulps)"))
 
-    from .theory import theory
+    from biped_sim.theory.closed_form import theory
     th = theory(params).to_json()
     fit = estimate_fixed_point(x)
     per = period_of(x, fit=fit)
-    settings = {k: other[k] for k in (s["name"] for s in P.specs(P.RunSettings)) if k in other}
+    settings = {k: other[k] for k in (s["name"] for s in specs(RunSettings)) if k in other}
     return Analysis(
         path=bag.path, params=params, settings=settings, x=x, y=np.array(ys),
         theta0=np.array(th0), gamma0=np.array(ga0), tau=tau, u=np.array(us), p=np.array(ps),
@@ -729,7 +730,7 @@ def plot(a: Analysis, out_dir: str) -> list[str]:
     files.append(os.path.join(out_dir, "x_series.png"))
     fig.savefig(files[-1], dpi=110)
 
-    from .theory import stride_map
+    from biped_sim.theory.closed_form import stride_map
     lo = float(np.min(x)) if x.size else -0.25
     hi = float(np.max(x)) if x.size else -0.15
     pad = max(0.1 * (hi - lo), 1e-4)

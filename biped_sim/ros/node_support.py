@@ -11,10 +11,10 @@ import signal
 import sys
 from typing import Any, Callable, Iterable, Optional, Sequence
 
-from . import contract as C
-from . import params as P
+from biped_sim.bag import contract
+from biped_sim.model.params import WalkerParams, check_value, coerce, range_text, spec
 
-C.setup_environment()      # before rclpy is imported: loopback DDS, the wheels' share/
+contract.setup_environment()      # before rclpy is imported: loopback DDS, the wheels' share/
 
 import rclpy  # noqa: E402
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,  # noqa: E402
@@ -23,7 +23,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E40
                        ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
-from .units import NS_PER_S  # noqa: E402
+from biped_sim.model.units import NS_PER_S
 
 
 class ParamError(Exception):
@@ -39,14 +39,14 @@ _HIST = {"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_AL
 def qos(topic: str, depth: Optional[int] = None, keep_all: bool = False) -> QoSProfile:
     """The contract's QoS of ``topic`` (``depth`` overrides the history depth; ``keep_all``
     the history, e.g. a recorder that must not lose a message)."""
-    t = C.topic(topic)
+    t = contract.topic(topic)
     history = HistoryPolicy.KEEP_ALL if keep_all else _HIST[t.history]
     return QoSProfile(reliability=_REL[t.reliability], durability=_DUR[t.durability],
                       history=history, depth=depth or t.depth)
 
 
 def qos_dict(profile: QoSProfile) -> dict[str, Any]:
-    """An rclpy QoSProfile as the plain dict :func:`biped_sim.bag.qos_profiles_yaml` takes."""
+    """An rclpy QoSProfile as the plain dict :func:`biped_sim.bag.qos.qos_profiles_yaml` takes."""
     def dur(d) -> Optional[int]:
         ns = d.nanoseconds
         return None if ns <= 0 or ns >= 0x7FFFFFFFFFFFFFFF else int(ns)
@@ -85,19 +85,19 @@ def descriptor(name: str) -> ParameterDescriptor:
     validation callback, and the descriptor's text says so. ``dynamic_typing`` lets a user
     write ``a:=120`` for a double; the value is converted and checked against the table.
     """
-    s = P.spec(name)
+    s = spec(name)
     unit = f" [{s['unit']}]" if s["unit"] else ""
     d = ParameterDescriptor(name=name, description=f"{s['description']}{unit}; "
-                            f"{P.range_text(name)}", dynamic_typing=True)
+                            f"{range_text(name)}", dynamic_typing=True)
     if s["choices"]:
-        d.additional_constraints = P.range_text(name)
+        d.additional_constraints = range_text(name)
     elif s["low"] is not None and s["high"] is not None:
         if s["integer"]:
             d.integer_range = [IntegerRange(from_value=int(s["low"]), to_value=int(s["high"]), step=1)]
         else:
             d.floating_point_range = [FloatingPointRange(from_value=float(s["low"]),
                                                          to_value=float(s["high"]), step=0.0)]
-        d.additional_constraints = f"range {P.range_text(name)} {s['unit']}".rstrip()
+        d.additional_constraints = f"range {range_text(name)} {s['unit']}".rstrip()
     return d
 
 
@@ -112,21 +112,21 @@ def declare_table(node, names: Iterable[str]) -> dict[str, Any]:
     values: dict[str, Any] = {}
     for name in names:
         try:
-            p = node.declare_parameter(name, P.spec(name)["default"], descriptor(name))
+            p = node.declare_parameter(name, spec(name)["default"], descriptor(name))
         except Exception as exc:  # rclpy raises several exception types for a bad override
             raise ParamError(f"parameter {name}: {exc}".splitlines()[0]) from None
         try:
-            values[name] = P.coerce(name, p.value)
-            P.check_value(name, values[name])
+            values[name] = coerce(name, p.value)
+            check_value(name, values[name])
         except ValueError as exc:
             raise ParamError(str(exc)) from None
     return values
 
 
-def table_values(walker: dict[str, Any]) -> P.WalkerParams:
+def table_values(walker: dict[str, Any]) -> WalkerParams:
     """WalkerParams from the declared subset (others at their defaults); ParamError if bad."""
     try:
-        return P.WalkerParams.from_mapping(walker)
+        return WalkerParams.from_mapping(walker)
     except ValueError as exc:
         raise ParamError(str(exc)) from None
 
@@ -145,12 +145,12 @@ def live_update_validator(node, names: Sequence[str], apply: Callable[[dict[str,
             if prm.name not in names:
                 continue
             try:
-                new[prm.name] = P.coerce(prm.name, prm.value)
-                P.check_value(prm.name, new[prm.name])
+                new[prm.name] = coerce(prm.name, prm.value)
+                check_value(prm.name, new[prm.name])
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         try:
-            apply({n: P.coerce(n, v) for n, v in new.items()})
+            apply({n: coerce(n, v) for n, v in new.items()})
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)

@@ -2,7 +2,7 @@
 
 One process by default (three nodes on one private Context and the C++ EventsExecutor), or
 with ``processes=True`` the simulator and the controller as separate OS processes
-(``python -m biped_sim.simulator_node --ros-args --params-file ...``) talking over DDS with
+(``python -m biped_sim.ros.simulator_node --ros-args --params-file ...``) talking over DDS with
 the recorder in this process. The bag is finalized on every exit path: the end of the
 walk, a fall, a command timeout, SIGINT/SIGTERM, a child process that dies, an exception.
 """
@@ -21,9 +21,11 @@ from typing import Any, Optional
 
 import yaml
 
-from . import contract as C
-from .cliutil import ProgressLine
-from . import params as P
+from biped_sim.bag import contract
+from biped_sim.bag.format import BagError
+from biped_sim.bag.writer import check_bag_path
+from biped_sim.app.cliutil import ProgressLine
+from biped_sim.model.params import RunSettings, WalkerParams, specs
 
 SIM_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
 CTL_FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
@@ -64,39 +66,7 @@ class RunReport:
 
 
 # -- inputs ------------------------------------------------------------------------------
-def read_params_file(path: str) -> dict[str, Any]:
-    """The ``ros__parameters`` of every node section of a params file, merged, validated."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            doc = yaml.safe_load(f)
-    except OSError as exc:
-        raise RunError(f"params file {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise RunError(f"params file {path}: not YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(doc, dict) or not doc:
-        raise RunError(f"params file {path}: expected `<node or /**>: ros__parameters: {{...}}`")
-    merged: dict[str, Any] = {}
-    for node, section in doc.items():
-        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
-            raise RunError(f"params file {path}: section {node!r} has no ros__parameters mapping")
-        merged.update(section["ros__parameters"])
-    merged.pop("use_sim_time", None)
-    merged.pop("wait_for", None)
-    known = {s["name"] for s in P.specs(P.WalkerParams)} | {s["name"] for s in P.specs(P.RunSettings)}
-    unknown = sorted(set(merged) - known)
-    if unknown:
-        raise RunError(f"params file {path}: unknown parameter(s) {', '.join(unknown)}; "
-                       f"accepted: {', '.join(sorted(known))}")
-    return merged
-
-
-def split_values(values: dict[str, Any]) -> tuple[P.WalkerParams, P.RunSettings]:
-    walker = {k: v for k, v in values.items() if k in {s["name"] for s in P.specs(P.WalkerParams)}}
-    run = {k: v for k, v in values.items() if k in {s["name"] for s in P.specs(P.RunSettings)}}
-    return P.WalkerParams.from_mapping(walker), P.RunSettings.from_mapping(run)
-
-
-def node_parameters(params: P.WalkerParams, settings: P.RunSettings,
+def node_parameters(params: WalkerParams, settings: RunSettings,
                     recorder: bool = False) -> dict[str, dict[str, Any]]:
     """Each node's ROS parameters (what the params file of a ``--processes`` run holds).
 
@@ -107,20 +77,9 @@ def node_parameters(params: P.WalkerParams, settings: P.RunSettings,
     ctl = {k: w[k] for k in CTL_FIELDS} | {"integrator_step": r["integrator_step"],
                                            "use_sim_time": True}
     if recorder:
-        sim["wait_for"] = [C.RECORDER_NODE]          # two lists: one would become a YAML
-        ctl["wait_for"] = [C.RECORDER_NODE]          # alias, which rcl does not parse
-    return {C.SIMULATOR_NODE: sim, C.CONTROLLER_NODE: ctl}
-
-
-def check_bag_path(bag: str) -> str:
-    p = Path(bag)
-    if p.is_dir():
-        raise RunError(f"--bag {bag}: is a directory; give a file name such as {bag}/walk.mcap")
-    if not p.parent.exists():
-        raise RunError(f"--bag {bag}: the folder {p.parent} does not exist")
-    if p.suffix != ".mcap":
-        raise RunError(f"--bag {bag}: the file name must end in .mcap")
-    return str(p)
+        sim["wait_for"] = [contract.RECORDER_NODE]          # two lists: one would become a YAML
+        ctl["wait_for"] = [contract.RECORDER_NODE]          # alias, which rcl does not parse
+    return {contract.SIMULATOR_NODE: sim, contract.CONTROLLER_NODE: ctl}
 
 
 # -- progress ----------------------------------------------------------------------------
@@ -140,15 +99,18 @@ class Progress(ProgressLine):
 
 
 # -- running -----------------------------------------------------------------------------
-def run(params: P.WalkerParams, settings: P.RunSettings, *, bag: Optional[str] = None,
+def run(params: WalkerParams, settings: RunSettings, *, bag: Optional[str] = None,
         processes: bool = False, domain_id: int = 0, progress: Optional[bool] = None,
         compression: str = "zstd", stop=None) -> RunReport:
     """Walk ``settings.steps`` steps through the ROS nodes; record to ``bag`` if given."""
-    from . import ros_common as R
+    from biped_sim.ros import node_support
     if stop is None:
-        stop = R.StopFlag().install()
+        stop = node_support.StopFlag().install()
     if bag is not None:
-        bag = check_bag_path(bag)
+        try:
+            bag = check_bag_path(bag)
+        except BagError as exc:
+            raise RunError(str(exc)) from None
     t0 = time.monotonic()
     report = RunReport(bag=bag)
     bar = Progress(settings.steps, progress)
@@ -163,7 +125,7 @@ def run(params: P.WalkerParams, settings: P.RunSettings, *, bag: Optional[str] =
     return report
 
 
-def _parameters_record(params: P.WalkerParams, settings: P.RunSettings, processes: bool,
+def _parameters_record(params: WalkerParams, settings: RunSettings, processes: bool,
                        domain_id: int) -> dict[str, Any]:
     rec: dict[str, Any] = dict(params.as_dict())
     rec.update(settings.as_dict())
@@ -194,12 +156,12 @@ def _finish_report(report: RunReport, outcome: dict[str, Any], recorder, sim_t_s
 
 
 def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
-    from . import ros_common as R
-    from .recorder_node import RecorderNode
-    from .simulator_node import SimulatorNode
+    from biped_sim.ros import node_support
+    from biped_sim.ros.recorder_node import RecorderNode
+    from biped_sim.ros.simulator_node import SimulatorNode
     from biped_controller.controller_node import ControllerNode
     import rclpy
-    ctx = R.init_context([], domain_id)
+    ctx = node_support.init_context([], domain_id)
     nodes = []
     recorder = None
     sim = ctl = None
@@ -209,11 +171,11 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
             recorder = RecorderNode(bag, context=ctx, compression=compression,
                                     parameters=_parameters_record(params, settings, False, domain_id))
         sim = SimulatorNode(context=ctx,
-                            parameter_overrides=_overrides(per_node[C.SIMULATOR_NODE]))
+                            parameter_overrides=_overrides(per_node[contract.SIMULATOR_NODE]))
         ctl = ControllerNode(context=ctx,
-                             parameter_overrides=_overrides(per_node[C.CONTROLLER_NODE]))
+                             parameter_overrides=_overrides(per_node[contract.CONTROLLER_NODE]))
         nodes += [sim, ctl]
-        ex = R.make_executor(ctx)
+        ex = node_support.make_executor(ctx)
         for n in nodes:
             ex.add_node(n)
 
@@ -226,12 +188,12 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
                 return False
             return recorder.poll()      # complete: both final statuses and every message
 
-        R.spin_until(ex, done, stop, poll=0.1)
+        node_support.spin_until(ex, done, stop, poll=0.1)
         if stop:
             report.signal = stop.signal
             sim.stop(f"stopped by {stop.signal}")
             if recorder is not None:
-                R.spin_until(ex, recorder.poll, None, timeout=2.0, poll=0.05)
+                node_support.spin_until(ex, recorder.poll, None, timeout=2.0, poll=0.05)
         bar.update(sim.k, force=True)
     finally:
         if recorder is not None:
@@ -248,7 +210,7 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
 
 
 def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
-    from . import ros_common as R
+    from biped_sim.ros import node_support
     import rclpy
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
     # Without --bag the recorder still runs, into a temporary file: it is how this process
@@ -262,14 +224,14 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_run_", delete=False)
     with tmp:
         yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)
-    ctx = R.init_context([], domain_id)
+    ctx = node_support.init_context([], domain_id)
     recorder = None
     children: list[subprocess.Popen] = []
     try:
-        from .recorder_node import RecorderNode
+        from biped_sim.ros.recorder_node import RecorderNode
         recorder = RecorderNode(bag, context=ctx, compression=compression,
                                 parameters=_parameters_record(params, settings, True, domain_id))
-        for module in ("biped_sim.simulator_node", "biped_controller.controller_node"):
+        for module in ("biped_sim.ros.simulator_node", "biped_controller.controller_node"):
             children.append(subprocess.Popen(
                 [sys.executable, "-m", module, "--ros-args", "--params-file", tmp.name,
                  "--log-level", "warn"], env=env, start_new_session=True))
@@ -357,7 +319,7 @@ def format_report(report: RunReport) -> str:
         size = os.path.getsize(report.bag) if os.path.exists(report.bag) else 0
         lines.append(f"bag: {report.bag} ({size / 1e6:.2f} MB)"
                      + (f" - note: {report.bag_note}" if report.bag_note else ""))
-    topics = [t.name for t in C.topics()]
+    topics = [t.name for t in contract.topics()]
     if report.published or report.recorded:
         lines.append(f"  {'topic':<20} {'published':>10} {'recorded':>10}")
         for t in topics:

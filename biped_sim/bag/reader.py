@@ -1,0 +1,368 @@
+"""Read MCAP bags (:func:`open_bag`, :func:`iter_messages`) with a record parser of our own.
+
+Streams chunk by chunk (memory flat in the bag size) and builds no record objects for
+messages, which makes it faster than ``mcap.reader``; a file without summary and footer (a
+recorder killed mid-run) is read up to its last complete chunk and marked ``recovered``
+(``mcap``'s and rosbags' readers refuse such a file). No rclpy.
+"""
+from __future__ import annotations
+
+import os
+import struct
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator, Optional, Union
+
+from biped_sim.bag.format import (CHUNK_HEAD, FOOTER_RECORD, MAGIC, MSG, OP_CHANNEL, OP_CHUNK,
+                                  OP_DATA_END, OP_FOOTER, OP_HEADER, OP_MESSAGE, OP_METADATA,
+                                  OP_SCHEMA, REC, U16, U32, U64, BagError)
+from biped_sim.bag.schema import find_msg_file
+
+# -- reading ---------------------------------------------------------------------------------
+
+@dataclass
+class TopicInfo:
+    topic: str
+    type: str
+    count: int
+    qos: str                 # the offered_qos_profiles YAML string
+    type_hash: str
+    message_encoding: str
+
+
+@dataclass
+class Bag:
+    path: str
+    size_bytes: int
+    profile: str
+    library: str
+    compression: set
+    start_ns: int
+    end_ns: int
+    duration_ns: int
+    message_count: int
+    topics: dict
+    metadata: dict
+    recovered: bool = False
+    recovery_note: Optional[str] = None
+    # how to read the messages: chunk (offset, length) from the summary, or a linear scan
+    # that stops at ``_scan_limit`` (the truncation point of a recovered file)
+    _chunks: Optional[list] = field(default=None, repr=False)
+    _scan_limit: Optional[int] = field(default=None, repr=False)
+    _channels: dict = field(default_factory=dict, repr=False)   # id -> (topic, type)
+
+
+def _string(buf, pos: int) -> tuple[str, int]:
+    (n,) = U32.unpack_from(buf, pos)
+    pos += 4
+    return bytes(buf[pos:pos + n]).decode("utf-8"), pos + n
+
+
+def _string_map(buf, pos: int) -> tuple[dict, int]:
+    (n,) = U32.unpack_from(buf, pos)
+    pos += 4
+    end = pos + n
+    out = {}
+    while pos < end:
+        k, pos = _string(buf, pos)
+        v, pos = _string(buf, pos)
+        out[k] = v
+    return out, end
+
+
+def _parse_channel(buf, pos: int) -> tuple[int, int, str, str, dict]:
+    cid, sid = struct.unpack_from("<HH", buf, pos)
+    topic, p = _string(buf, pos + 4)
+    enc, p = _string(buf, p)
+    meta, _ = _string_map(buf, p)
+    return cid, sid, topic, enc, meta
+
+
+def _parse_schema(buf, pos: int) -> tuple[int, str, str]:
+    (sid,) = U16.unpack_from(buf, pos)
+    name, p = _string(buf, pos + 2)
+    enc, p = _string(buf, p)
+    return sid, name, enc
+
+
+_ZSTD = None
+
+
+def _decompress(compression: str, data, size: int) -> bytes:
+    global _ZSTD
+    if compression == "":
+        return data
+    if compression == "zstd":
+        if _ZSTD is None:
+            import zstandard
+            _ZSTD = zstandard.ZstdDecompressor()
+        return _ZSTD.decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _chunk_records(body) -> tuple[str, bytes]:
+    """(compression, uncompressed records) of a Chunk record body."""
+    _s, _e, usize, _crc, clen = CHUNK_HEAD.unpack_from(body, 0)
+    p = CHUNK_HEAD.size
+    compression = bytes(body[p:p + clen]).decode()
+    p += clen
+    (rlen,) = U64.unpack_from(body, p)
+    p += 8
+    return compression, _decompress(compression, body[p:p + rlen], usize)
+
+
+class _Scan:
+    """A linear pass over the records of a file, tolerant of a truncated tail."""
+
+    def __init__(self, f, size: int, limit: Optional[int] = None):
+        self.f, self.size = f, size if limit is None else min(size, limit)
+        self.schemas: dict[int, tuple[str, str]] = {}     # id -> (name, encoding)
+        self.channels: dict[int, tuple] = {}              # id -> (topic, sid, enc, meta)
+        self.truncated_at: Optional[int] = None
+        self.complete = False                             # saw the footer
+        self.compressions: set[str] = set()
+        self.metadata: dict[str, dict] = {}
+
+    def records(self) -> Iterator[tuple[int, int, bytes]]:
+        """(opcode, offset, body) of top-level records after the header; stops at truncation."""
+        f, pos = self.f, len(MAGIC)
+        f.seek(pos)
+        while True:
+            head = f.read(9)
+            if len(head) < 9 or pos + 9 > self.size:
+                self.truncated_at = pos
+                return
+            op, ln = REC.unpack(head)
+            if pos + 9 + ln > self.size:
+                self.truncated_at = pos
+                return
+            body = f.read(ln)
+            if len(body) < ln:
+                self.truncated_at = pos
+                return
+            if op == OP_FOOTER:
+                self.complete = True
+                return
+            yield op, pos, body
+            pos += 9 + ln
+
+    def inner(self, buf) -> Iterator[tuple]:
+        """Messages of a records buffer (chunk contents); registers schemas and channels."""
+        pos, n = 0, len(buf)
+        unpack_rec, unpack_msg = REC.unpack_from, MSG.unpack_from
+        while pos + 9 <= n:
+            op, ln = unpack_rec(buf, pos)
+            body = pos + 9
+            pos = body + ln
+            if op == OP_MESSAGE:
+                yield unpack_msg(buf, body), buf[body + 22:pos]
+            elif op == OP_CHANNEL:
+                cid, sid, topic, enc, meta = _parse_channel(buf, body)
+                self.channels[cid] = (topic, sid, enc, meta)
+            elif op == OP_SCHEMA:
+                sid, name, enc = _parse_schema(buf, body)
+                self.schemas[sid] = (name, enc)
+
+    def messages(self) -> Iterator[tuple]:
+        """((channel_id, seq, log, pub), data) in file order, up to the truncation point."""
+        for op, pos, body in self.records():
+            if op == OP_CHUNK:
+                try:
+                    compression, buf = _chunk_records(body)
+                except Exception:      # a damaged last chunk: stop before it
+                    self.truncated_at = pos
+                    return
+                self.compressions.add(compression or "none")
+                yield from self.inner(buf)
+            elif op in (OP_MESSAGE, OP_CHANNEL, OP_SCHEMA):
+                yield from self.inner(REC.pack(op, len(body)) + body)
+            elif op == OP_METADATA:
+                name, p = _string(body, 0)
+                self.metadata[name], _ = _string_map(body, p)
+            elif op == OP_DATA_END:
+                continue
+
+
+def _check_path(path: str) -> int:
+    if not os.path.exists(path):
+        raise BagError(f"{path}: no such file; give the path of a .mcap bag")
+    if os.path.isdir(path):
+        inside = sorted(n for n in os.listdir(path) if n.endswith(".mcap"))
+        hint = f" (it holds {os.path.join(path, inside[0])})" if inside else ""
+        raise BagError(f"{path}: is a directory, not an MCAP file{hint}; give the .mcap file")
+    size = os.path.getsize(path)
+    if size == 0:
+        raise BagError(f"{path}: empty file (0 bytes); accepted: an MCAP file with profile 'ros2'")
+    return size
+
+
+def _read_header(f, path: str, size: int) -> tuple[str, str]:
+    head = f.read(len(MAGIC) + 9)
+    if head[:len(MAGIC)] != MAGIC[:min(len(head), len(MAGIC))]:
+        raise BagError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes); "
+                       "accepted: an MCAP file with profile 'ros2'")
+    if len(head) < len(MAGIC) + 9:
+        raise BagError(f"{path}: truncated inside the MCAP header ({size} bytes); nothing "
+                       "can be read; accepted: an MCAP file with profile 'ros2'")
+    op, ln = REC.unpack_from(head, len(MAGIC))
+    if op != OP_HEADER or ln > 1 << 20:
+        raise BagError(f"{path}: not an MCAP file (no header record after the magic bytes); "
+                       "accepted: an MCAP file with profile 'ros2'")
+    body = f.read(ln)
+    if len(body) < ln:
+        raise BagError(f"{path}: truncated inside the MCAP header ({size} bytes); nothing "
+                       "can be read; accepted: an MCAP file with profile 'ros2'")
+    try:
+        profile, p = _string(body, 0)
+        library, _ = _string(body, p)
+    except (struct.error, UnicodeDecodeError):
+        raise BagError(f"{path}: damaged MCAP header record; accepted: an MCAP file with "
+                       "profile 'ros2'") from None
+    return profile, library
+
+
+def _read_summary(f, path: str, size: int):
+    """The mcap Summary and the metadata records, or None when the file has no footer/summary."""
+    if size < 2 * len(MAGIC) + FOOTER_RECORD:
+        return None
+    f.seek(size - len(MAGIC) - FOOTER_RECORD)
+    tail = f.read(len(MAGIC) + FOOTER_RECORD)
+    if tail[-len(MAGIC):] != MAGIC or tail[0] != OP_FOOTER:
+        return None
+    summary_start = U64.unpack_from(tail, 9)[0]
+    if summary_start == 0:
+        return None
+    from mcap.reader import SeekingReader
+    try:
+        f.seek(0)
+        reader = SeekingReader(f)
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            return None
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    except Exception as exc:
+        raise BagError(f"{path}: damaged MCAP summary section ({exc})") from None
+    return summary, metadata
+
+
+def open_bag(path) -> Bag:
+    """Open and validate a bag: the summary when present, else a streaming (recovery) pass.
+
+    Raises
+    ------
+    BagError
+        One line naming the file, what is wrong and what is accepted: missing, a directory,
+        empty, not MCAP, truncated inside the header, profile other than 'ros2', a message
+        encoding other than 'cdr', a message type with no installed .msg definition.
+    """
+    path = os.fspath(path)
+    size = _check_path(path)
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise BagError(f"{path}: cannot be read ({exc.strerror})") from None
+    with f:
+        profile, library = _read_header(f, path, size)
+        if profile != "ros2":
+            raise BagError(f"{path}: MCAP profile is {profile!r}; accepted: 'ros2' (rosbag2 and "
+                           "biped-walk bags)")
+        found = _read_summary(f, path, size)
+        if found is not None:
+            summary, metadata = found
+            st = summary.statistics
+            counts = dict(st.channel_message_counts)
+            channels = {cid: (c.topic, c.schema_id, c.message_encoding, dict(c.metadata))
+                        for cid, c in summary.channels.items()}
+            schemas = {sid: (s.name, s.encoding) for sid, s in summary.schemas.items()}
+            chunks = sorted((ci.chunk_start_offset, ci.chunk_length)
+                            for ci in summary.chunk_indexes)
+            compression = {ci.compression or "none" for ci in summary.chunk_indexes}
+            bag = Bag(path=path, size_bytes=size, profile=profile, library=library,
+                      compression=compression, start_ns=st.message_start_time,
+                      end_ns=st.message_end_time,
+                      duration_ns=st.message_end_time - st.message_start_time,
+                      message_count=st.message_count, topics={}, metadata=metadata,
+                      _chunks=chunks if chunks else None)
+        else:
+            scan = _Scan(f, size)
+            counts: dict[int, int] = {}
+            start = end = None
+            n = 0
+            for (cid, _seq, log, _pub), _data in scan.messages():
+                counts[cid] = counts.get(cid, 0) + 1
+                n += 1
+                if start is None or log < start:
+                    start = log
+                if end is None or log > end:
+                    end = log
+            channels, schemas = scan.channels, scan.schemas
+            recovered = not scan.complete
+            limit = scan.truncated_at if recovered else None
+            note = None
+            if recovered:
+                note = (f"file truncated at byte {scan.truncated_at} of {size} (no summary): "
+                        f"read {n} messages up to the last complete chunk")
+            bag = Bag(path=path, size_bytes=size, profile=profile, library=library,
+                      compression=scan.compressions, start_ns=start or 0, end_ns=end or 0,
+                      duration_ns=(end - start) if n else 0, message_count=n, topics={},
+                      metadata=scan.metadata, recovered=recovered, recovery_note=note,
+                      _scan_limit=limit)
+    for cid, (topic, sid, enc, meta) in sorted(channels.items()):
+        type_name = schemas.get(sid, ("", ""))[0]
+        if enc != "cdr":
+            raise BagError(f"{path}: topic {topic!r} has message encoding {enc!r}; "
+                           "accepted: 'cdr'")
+        if not type_name:
+            raise BagError(f"{path}: topic {topic!r} has no schema (message type unknown); "
+                           "accepted: channels with a ros2msg schema")
+        if find_msg_file(type_name) is None:
+            raise BagError(f"{path}: topic {topic!r} has unknown message type {type_name!r} "
+                           "(no .msg definition installed); accepted: types of the installed "
+                           "message packages, e.g. sensor_msgs/msg/JointState")
+        bag._channels[cid] = (topic, type_name)
+        prev = bag.topics.get(topic)
+        count = counts.get(cid, 0) + (prev.count if prev else 0)
+        bag.topics[topic] = TopicInfo(topic=topic, type=type_name, count=count,
+                                      qos=meta.get("offered_qos_profiles", ""),
+                                      type_hash=meta.get("topic_type_hash", ""),
+                                      message_encoding=enc)
+    return bag
+
+
+def iter_messages(bag: Union[Bag, str, os.PathLike], topics: Optional[Iterable[str]] = None
+                  ) -> Iterator[tuple[str, str, int, int, bytes]]:
+    """Stream ``(topic, type, log_time_ns, publish_time_ns, cdr_bytes)`` in file order.
+
+    One chunk in memory at a time. On a recovered bag it stops at the last complete chunk.
+    """
+    if not isinstance(bag, Bag):
+        bag = open_bag(bag)
+    names = bag._channels
+    wanted = None
+    if topics is not None:
+        if isinstance(topics, str):
+            topics = [topics]
+        want = set(topics)
+        wanted = {cid for cid, (t, _) in names.items() if t in want}
+    with open(bag.path, "rb") as f:
+        scan = _Scan(f, bag.size_bytes, bag._scan_limit)
+        if bag._chunks is None:
+            source = scan.messages()
+        else:
+            def chunked():
+                for offset, length in bag._chunks:
+                    f.seek(offset + 9)
+                    body = f.read(length - 9)
+                    yield from scan.inner(_chunk_records(body)[1])
+            source = chunked()
+        for (cid, _seq, log, pub), data in source:
+            if wanted is not None and cid not in wanted:
+                continue
+            tt = names.get(cid)
+            if tt is None:
+                continue
+            yield tt[0], tt[1], log, pub, bytes(data)
+
+
