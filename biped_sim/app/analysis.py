@@ -64,12 +64,13 @@ from typing import Any, Optional
 import numpy as np
 
 from biped_sim.bag import contract
+from biped_sim.bag.walk import walker_parameters
 from biped_sim.model.params import RunSettings, WalkerParams, specs
 from biped_sim.bag.reader import Bag, iter_messages, open_bag
 from biped_sim.bag.format import BagError
 
 __all__ = ["AnalysisError", "Analysis", "analyze", "estimate_fixed_point", "period_of",
-           "format_report", "plot", "cmd_analyze", "parse_joint_state", "parse_vector3_stamped",
+           "parse_joint_state", "parse_vector3_stamped",
            "parse_float64_multiarray", "parse_diagnostic_array", "PERIOD_TOL", "PERIOD_TAIL"]
 
 PARAMETERS_RECORD = contract.PARAMETERS_RECORD
@@ -218,24 +219,6 @@ def parse_diagnostic_array(d) -> tuple[int, list[dict]]:
 
 
 # -- parameters ---------------------------------------------------------------------------------
-
-def bag_parameters(bag: Bag) -> tuple[WalkerParams, dict[str, Any]]:
-    """The walker parameters of the run (metadata ``biped_walker/parameters``) and the rest."""
-    rec = bag.metadata.get(PARAMETERS_RECORD)
-    if not rec:
-        raise AnalysisError(f"{bag.path}: no '{PARAMETERS_RECORD}' metadata record, so the SI "
-                            "values cannot be converted to the paper's units; accepted: bags "
-                            "recorded by biped-walk run")
-    names = {s["name"] for s in specs(WalkerParams)}
-    walker: dict[str, Any] = {}
-    other: dict[str, Any] = {}
-    for k, val in contract.decode_parameters(rec).items():
-        (walker if k in names else other)[k] = val
-    try:
-        return WalkerParams.from_mapping(walker), other
-    except (ValueError, TypeError) as exc:
-        raise AnalysisError(f"{bag.path}: bad '{PARAMETERS_RECORD}' record: {exc}") from None
-
 
 # -- estimates ----------------------------------------------------------------------------------
 
@@ -439,7 +422,7 @@ _READ = _NEEDED + (contract.STEP_SUMMARY, contract.DIAGNOSTICS)
 def analyze(path_or_bag) -> Analysis:
     """Stream the bag once and rebuild the walk; raises :class:`BagError` / :class:`AnalysisError`."""
     bag = path_or_bag if isinstance(path_or_bag, Bag) else open_bag(path_or_bag)
-    params, other = bag_parameters(bag)
+    params, other = walker_parameters(bag)
     types = {_topic_key(t): i.type for t, i in bag.topics.items()}
     expected = {t.name.lstrip("/"): t.type for t in contract.topics()}
     missing = [t for t in _NEEDED if t not in types]
@@ -633,155 +616,3 @@ def analyze(path_or_bag) -> Analysis:
 
 
 # -- output -------------------------------------------------------------------------------------
-
-def _g(v, fmt: str = ".10g") -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float) and not math.isfinite(v):
-        return "-"
-    return format(v, fmt) if isinstance(v, (int, float)) else str(v)
-
-
-def format_report(a: Analysis) -> str:
-    p = a.params
-    th = a.theory
-    L = [f"bag: {a.path}" + ("  [RECOVERED: " + (a.recovery_note or "") + "]" if a.recovered
-                             else ""),
-         f"run: plant {p.plant}, law {p.torque_law}, a = {p.impulse_gain_a:g}, "
-         f"c = {p.impulse_offset_c:g}, beta = {p.strike_angle:g} rad, x0 = {p.x0:g}; "
-         f"T = sqrt(l/g) = {p.time_scale:.9g} s",
-         f"messages read: {a.messages} ({', '.join(f'{k} {v}' for k, v in a.counts.items())})"]
-    if a.final is None:
-        L.append(f"end: unknown (no final simulator status); {a.steps} steps reconstructed")
-    else:
-        L.append(f"end: {a.final['state']} - {a.final['message']}; {a.steps} steps reconstructed")
-    if a.fell:
-        L.append(f"FELL at step {a.fall_step}: {a.fall_reason}")
-    L.append("")
-    L.append(f"{'k':>7}{'x_k':>17}{'y_k':>17}{'tau_k':>13}{'u_k':>14}{'p_k':>14}"
-             f"{'theta0-beta/2':>15}")
-    n = a.steps
-    show = list(range(n)) if n <= 20 else list(range(8)) + [None] + list(range(n - 8, n))
-    for k in show:
-        if k is None:
-            L.append(f"{'...':>7}")
-            continue
-        L.append(f"{k:>7}{a.x[k]:>17.12f}{a.y[k]:>17.12f}{a.tau[k]:>13.8f}{a.u[k]:>14.9f}"
-                 f"{a.p[k]:>14.9f}{a.theta0[k] - 0.5 * p.strike_angle:>15.3e}")
-    if a.x.size > n:
-        L.append(f"{n:>7}{a.x[n]:>17.12f}{a.y[n]:>17.12f}   (start of step {n}"
-                 + (", from the impact map)" if a.x_last_source.startswith("impact") else ")"))
-    L.append(f"tau from integer-ns stamps: quantisation 1 ns = {1e-9 / p.time_scale:.3g} "
-             "normalised")
-    L.append("")
-    per = a.period
-    L.append(f"period (last {per['tail']} x_k, tol {per['tol']:g} x max(1,|x|)): {per['period']}"
-             f" ({per['status']})" + (f", points {', '.join(f'{v:.10f}' for v in per['points'])}"
-                                      if per.get("points") else ""))
-    f = a.fit
-    L.append(f"return map fit: {f['method']}" + (f", {f['pairs']} pairs (steps {f['window'][0]}"
-                                                 f"..{f['window'][1]})" if f["pairs"] else ""))
-    rows = [("fixed point x*", f["fixed_point"], th.get("x01"), "x01 (14)", f["stderr_fixed_point"]),
-            ("multiplier", f["multiplier"], th.get("lambda01"), "lambda01 (18)",
-             f["stderr_multiplier"])]
-    L.append(f"  {'':<16}{'from the bag':>18}{'theory':>18}{'difference':>13}{'std. err.':>11}")
-    for name, est, ref, label, se in rows:
-        diff = None if est is None or ref is None else est - ref
-        L.append(f"  {name:<16}{_g(est, '.12f'):>18}{_g(ref, '.12f'):>18}{_g(diff, '.2e'):>13}"
-                 f"{_g(se, '.1e'):>11}  {label}")
-    if th.get("x03") is not None:
-        L.append(f"  period-2 points (22): x03 = {th['x03']:.10f}, x04 = {th['x04']:.10f}"
-                 f" (a > a1 = {th['a1']:.6g}; walkable: {'yes' if th['period2_feasible'] else 'no'})")
-    else:
-        L.append(f"  no period-2 orbit of (13) at this a (a1 = {th['a1']:.6g})")
-    c = a.summary_crosscheck
-    if c is None:
-        L.append("step_summary: not in the bag (no cross-check)")
-    else:
-        L.append(f"step_summary cross-check ({c['matched']} of {c['records']} records matched), "
-                 "max |difference|: " + ", ".join(f"{k} {_g(v, '.2e')}"
-                                                   for k, v in c["max_abs_diff"].items()))
-    for note in a.notes:
-        L.append(f"note: {note}")
-    return "\n".join(L)
-
-
-def plot(a: Analysis, out_dir: str) -> list[str]:
-    """x_k time series, return map (diagonal, theory's x01), cobweb: PNGs in ``out_dir``.
-
-    Uses matplotlib's object API (no pyplot, no backend choice here: the CLI selects Agg).
-    """
-    from matplotlib.figure import Figure
-    os.makedirs(out_dir, exist_ok=True)
-    x = a.x
-    x01 = a.theory.get("x01")
-    files = []
-
-    fig = Figure(figsize=(7, 4), layout="tight")
-    ax = fig.add_subplot()
-    ax.plot(np.arange(x.size), x, ".-", ms=3, lw=0.6, label="x_k from the bag")
-    if x01 is not None:
-        ax.axhline(x01, color="C3", lw=0.8, ls="--", label=f"x01 (14) = {x01:.6f}")
-    ax.set_xlabel("step k")
-    ax.set_ylabel("x_k = theta_dot at step start (normalised)")
-    ax.set_title(f"{a.params.plant}/{a.params.torque_law}, a = {a.params.impulse_gain_a:g}"
-                 + (f": fell at step {a.fall_step}" if a.fell else ""))
-    ax.legend(fontsize=8)
-    files.append(os.path.join(out_dir, "x_series.png"))
-    fig.savefig(files[-1], dpi=110)
-
-    from biped_sim.theory.closed_form import stride_map
-    lo = float(np.min(x)) if x.size else -0.25
-    hi = float(np.max(x)) if x.size else -0.15
-    pad = max(0.1 * (hi - lo), 1e-4)
-    grid = np.linspace(lo - pad, hi + pad, 200)
-    for name in ("return_map.png", "cobweb.png"):
-        fig = Figure(figsize=(5.5, 5.5), layout="tight")
-        ax = fig.add_subplot()
-        ax.plot(grid, grid, color="0.5", lw=0.8, label="diagonal")
-        ax.plot(grid, [stride_map(v, a.params) for v in grid], color="C2", lw=0.8,
-                label="stride map (13)")
-        if name == "return_map.png":
-            ax.plot(x[:-1], x[1:], ".", ms=4, label="(x_k, x_{k+1}) from the bag")
-        else:
-            r = np.repeat(x, 2)          # (x0,x0) (x0,x1) (x1,x1) (x1,x2) ...
-            cx, cy = r[:-1], r[1:]
-            ax.plot(cx, cy, lw=0.6, label="cobweb of the bag's x_k")
-        if x01 is not None:
-            ax.plot([x01], [x01], "o", mfc="none", color="C3", label=f"x01 (14) = {x01:.6f}")
-        ax.set_xlabel("x_k")
-        ax.set_ylabel("x_{k+1}")
-        ax.set_xlim(grid[0], grid[-1])
-        ax.set_ylim(grid[0], grid[-1])
-        ax.legend(fontsize=8)
-        files.append(os.path.join(out_dir, name))
-        fig.savefig(files[-1], dpi=110)
-    return files
-
-
-def cmd_analyze(path: str, as_json: bool, plots: Optional[str]) -> int:
-    """``biped-walk analyze``: a bad bag is one line on stderr and exit code 2."""
-    try:
-        a = analyze(path)
-    except (BagError, AnalysisError) as exc:
-        sys.stderr.write(f"biped-walk analyze: error: {exc}\n")
-        return 2
-    files = []
-    if plots:
-        import matplotlib
-        matplotlib.use("Agg")
-        try:
-            files = plot(a, plots)
-        except OSError as exc:
-            sys.stderr.write(f"biped-walk analyze: error: --plots {plots}: {exc.strerror}\n")
-            return 2
-    if as_json:
-        out = a.to_json()
-        if plots:
-            out["plots"] = files
-        print(json.dumps(out))
-    else:
-        print(format_report(a))
-        for f in files:
-            print(f"plot: {f}")
-    return 0

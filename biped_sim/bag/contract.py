@@ -116,5 +116,10 @@ def decode_parameters(record: dict[str, str]) -> dict:
     return out
 SUMMARY_FIELDS = ("k", "t_start", "x", "y", "tau", "u", "P", "theta0", "gamma0")
 SIMULATOR_NODE = "biped_simulator"
+#: the WalkerParams fields each node declares as ROS parameters (the simulator also declares
+#: every RunSettings field; the controller also ``integrator_step``)
+SIMULATOR_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
+CONTROLLER_FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
+                     "hip_mass", "foot_mass", "leg_length", "gravity")
 CONTROLLER_NODE = "biped_controller"
 RECORDER_NODE = "biped_recorder"

@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 from scipy.integrate._ivp import dop853_coefficients as _dop
 
-#: default fixed step, normalised time; see tests/test_integrator.py for the error it gives
+#: default fixed step, normalised time; see tests/unit/test_integrator.py for the error it gives
 DEFAULT_STEP = 0.05
 #: default bound on one step's duration, normalised time (the paper's tau01 is 3.89)
 DEFAULT_T_MAX = 60.0
@@ -240,7 +240,7 @@ def strike(plant: int, state: np.ndarray, u: float, beta: float, *,
     """Swing to heel strike: the closed form (10)-(11) on the linear plant, the kernel otherwise.
 
     Same contract as :func:`swing_to_strike` (without sensitivities); the closed form is
-    tested against the integrator in tests/test_integrator.py.
+    tested against the integrator in tests/unit/test_integrator.py.
     """
     if plant == 0:
         return _linear_strike(state, float(u), float(beta), float(t_max))

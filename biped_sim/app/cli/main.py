@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", default=None,
                    help="write x_series.png, return_map.png, cobweb.png into DIR")
     _add_bifurcation_parser(add)
-    from biped_sim.app.replay import add_parser as _add_replay_parser
+    from biped_sim.app.cli.replay import add_parser as _add_replay_parser
     _add_replay_parser(sub, add_param_flags, _domain_id)
     p = sub.add_parser("figures", help="the paper's Figs 6-12 (and a cobweb, stick figures) "
                        "from bags recorded through the ROS nodes",
@@ -409,7 +409,8 @@ def cmd_bifurcation(params: WalkerParams, args: argparse.Namespace) -> int:
     if args.out:
         import matplotlib
         matplotlib.use("Agg")
-        bifurcation.plot(res, args.out)
+        from biped_sim.app.plots import plot_bifurcation
+        plot_bifurcation(res, args.out)
     if args.json:
         print(json.dumps(res.to_json()))
     else:
@@ -426,13 +427,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if args.command == "run":
         return cmd_run(args)
     if args.command == "analyze":
-        from biped_sim.app.analysis import cmd_analyze
+        from biped_sim.app.cli.analyze import cmd_analyze
         return cmd_analyze(args.bag, args.json, args.plots)
     if args.command == "replay":
-        from biped_sim.app.replay import cmd_replay
+        from biped_sim.app.cli.replay import cmd_replay
         return cmd_replay(args, table_args)
     if args.command == "figures":
-        from biped_sim.app.figures import cmd_figures
+        from biped_sim.app.cli.figures import cmd_figures
         return cmd_figures(args)
     if args.command == "info":
         from biped_sim.app.cli.info import cmd_info

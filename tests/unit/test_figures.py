@@ -20,7 +20,7 @@ from biped_sim.bag.reader import iter_messages, open_bag
 from biped_sim.app.figures import FIGURES, read_walk
 from biped_sim.theory.closed_form import fixed_points, stride_map
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 BAGS = ROOT / "bags"
 EXE = str(Path(sys.executable).parent / "biped-walk")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -31,7 +31,7 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from biped_sim.ros import node_support
 from biped_sim.app.run import run
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ROUND_TRIP = 1e-12    # SI <-> normalised conversions at the node boundary cost a few ulps
 
 

@@ -37,7 +37,7 @@ def test_measured_law_walks_the_linear_plant():
 
 
 def test_paper_law_on_linear_plant_falls_at_the_step_its_multiplier_predicts():
-    # theta0 errors grow by mu = -17.17 a step (tests/test_floquet.py); from round-off 1e-16
+    # theta0 errors grow by mu = -17.17 a step (tests/unit/test_floquet.py); from round-off 1e-16
     # to the ~1e-2 that tips a step over: about ln(1e14)/ln(17.17) = 11.3 steps
     r = run("linear", "paper", 200)
     assert r.fell and 9 <= r.fall_step <= 16, r.fall_reason

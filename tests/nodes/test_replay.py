@@ -27,7 +27,7 @@ from biped_sim.app import replay
 from biped_sim.bag.qos import ROSBAG2_DEFAULT_DEPTH, parse_offered_qos, playback_qos
 from biped_sim.model.units import NS_PER_S
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 EXE = [sys.executable, "-m", "biped_sim.app.cli"]
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
            AMENT_PREFIX_PATH=os.environ.get("AMENT_PREFIX_PATH", sys.prefix), PYTHONPATH=ROOT)
@@ -523,7 +523,7 @@ def test_cli_check_controller_exit_codes_and_json(linear_exact_bag):
     assert "impulse_gain_a=118" in diff.stdout, diff.stdout
 
 
-REFERENCE_BAGS = sorted((Path(__file__).resolve().parents[1] / "bags").glob("*.mcap"))
+REFERENCE_BAGS = sorted((Path(__file__).resolve().parents[2] / "bags").glob("*.mcap"))
 
 
 @pytest.mark.parametrize("bag", REFERENCE_BAGS, ids=[b.name for b in REFERENCE_BAGS])

@@ -43,7 +43,7 @@ from biped_sim.bag.reader import open_bag, iter_messages
 from biped_sim.bag.qos import qos_profiles_yaml
 from biped_sim.model.hybrid import walk
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 VALUES_TOL = 1e-12
 
 

@@ -23,7 +23,7 @@ from biped_sim.bag.schema import _PRIMITIVES, find_msg_file, schema_text
 from biped_sim.bag.reader import iter_messages, open_bag
 from biped_sim.bag.qos import qos_profiles_yaml
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 QOS_RELIABLE = dict(history="keep_last", depth=1000, reliability="reliable",
                     durability="volatile", deadline_ns=None, lifespan_ns=None,
                     liveliness="automatic", liveliness_lease_duration_ns=None,

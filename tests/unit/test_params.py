@@ -49,7 +49,7 @@ def test_params_files_are_valid_tables():
 
     import yaml
     from biped_sim.model.params_file import read_params_file, split_values
-    files = [p for p in (pathlib.Path(__file__).resolve().parents[1] / "msg_configs").glob("*.yaml")
+    files = [p for p in (pathlib.Path(__file__).resolve().parents[2] / "msg_configs").glob("*.yaml")
              if p.name != "topics.yaml"]
     assert len(files) >= 4, f"scenario params files missing: {files}"
     for path in files:

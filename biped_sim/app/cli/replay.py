@@ -1,0 +1,130 @@
+"""``biped-walk replay BAG``: play a bag back on live topics (like ``ros2 bag play``), or check a
+controller against it (``--check-controller``)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from biped_sim.app.cliutil import domain_from_env, number
+from biped_sim.app.replay import (DEFAULT_CLOCK_HZ, EXAMPLES, Controls, ReplayError, ReplayOptions,
+                                  check_controller, check_remap, format_check, format_report,
+                                  replay)
+from biped_sim.bag.format import BagError
+from biped_sim.model.params import range_text, spec
+
+
+def _positive(name: str):
+    return number(float, 0.0, low_open=True)
+
+
+_nonneg = number(float, 0.0)
+_count = number(int, 0)
+
+
+def _remap(text: str) -> str:
+    try:
+        return check_remap(text)
+    except ReplayError as exc:
+        raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[1]) from None
+
+
+def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
+    """The ``replay`` subcommand on the ``biped-walk`` subparsers."""
+    help_ = ("play a bag back on live topics (like ros2 bag play), or check a controller "
+             "against it (--check-controller)")
+    p = sub.add_parser("replay", help=help_, description=help_ + ". Pause control: SIGUSR1 "
+                       "(kill -USR1 PID) or Enter on a terminal toggles pause/resume.",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="the .mcap file")
+    g = p.add_argument_group("playback (ros2 bag play)")
+    g.add_argument("--rate", type=_positive("rate"), default=1.0,
+                   help="speed factor on the recorded timing (default 1)")
+    g.add_argument("--topics", nargs="+", metavar="T", default=None,
+                   help="play only these topics")
+    g.add_argument("--exclude-topics", nargs="+", metavar="T", default=[],
+                   help="do not play these topics")
+    g.add_argument("--remap", nargs="+", metavar="FROM:=TO", type=_remap, default=[],
+                   help="ROS remapping rules for the played topics")
+    g.add_argument("--loop", action="store_true", help="play again and again until stopped")
+    g.add_argument("--start-offset", type=_nonneg, default=0.0, metavar="S",
+                   help="start S bag seconds after the bag's start")
+    g.add_argument("--playback-duration", type=_positive("playback-duration"), default=None,
+                   metavar="D", help="play only D bag seconds (from the start offset)")
+    g.add_argument("--delay", type=_nonneg, default=0.0, metavar="D",
+                   help="wait D wall seconds before each pass")
+    g.add_argument("--clock", nargs="?", const=DEFAULT_CLOCK_HZ, type=_positive("clock"),
+                   default=None, metavar="HZ",
+                   help="publish /clock from the bag's time at HZ (default 40); the recorded "
+                        "/clock is then not played (put BAG before --clock)")
+    g.add_argument("--start-paused", action="store_true",
+                   help="start paused; SIGUSR1 or Enter (terminal) resumes")
+    g.add_argument("--wait-for-subscribers", type=_count, default=0, metavar="N",
+                   help="before playing, wait until every played topic has N subscribers")
+    g.add_argument("--domain-id", type=domain_id_type, default=None,
+                   help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)")
+    g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress line on stderr (default: when stderr is a terminal)")
+    g.add_argument("--json", action="store_true", help="print the report as JSON")
+    c = p.add_argument_group("controller regression")
+    c.add_argument("--check-controller", action="store_true",
+                   help="replay the plant side into a live controller in lockstep and compare "
+                        "its commands with the recorded ones (exit 0 equal, 1 differ)")
+    c.add_argument("--reply-timeout", type=_positive("reply-timeout"), default=10.0,
+                   metavar="S", help="wall seconds to wait for each command (default 10)")
+    add_param_flags(p, title="controller parameters (--check-controller; default: the bag's "
+                             "biped_walker/parameters record)")
+    s = spec("integrator_step")
+    p.add_argument_group("controller model").add_argument(
+        "--integrator-step", dest="integrator_step", default=None, metavar="H",
+        help=f"{s['description']} [{s['unit']}]; {range_text('integrator_step')}".replace(
+            "%", "%%"))
+    return p
+
+
+_PLAYBACK_ONLY = ("topics", "exclude_topics", "remap", "loop", "playback_duration",
+                  "clock", "start_paused")
+
+
+def cmd_replay(args: argparse.Namespace, table_args) -> int:
+    """Run the ``replay`` subcommand; ``table_args(args)`` gives the given table flags."""
+    prog = "biped-walk replay"
+    try:
+        domain = domain_from_env() if args.domain_id is None else args.domain_id
+    except ValueError as exc:
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 2
+    overrides = dict(table_args(args))
+    if args.integrator_step is not None:
+        overrides["integrator_step"] = args.integrator_step
+    try:
+        if args.check_controller:
+            given = [f"--{k.replace('_', '-')}" for k in _PLAYBACK_ONLY
+                     if getattr(args, k) not in (None, False, [])]
+            if args.rate != 1.0 or args.start_offset or args.delay or args.wait_for_subscribers:
+                given.append("--rate/--start-offset/--delay/--wait-for-subscribers")
+            if given:
+                raise ReplayError(f"{', '.join(given)}: playback options do not apply to "
+                                  "--check-controller (it runs in lockstep)")
+            controls = Controls().install()
+            report = check_controller(args.bag, overrides, domain_id=domain,
+                                      reply_timeout=args.reply_timeout, controls=controls)
+            print(json.dumps(report.to_json(), indent=2) if args.json else format_check(report))
+            return report.exit_code
+        if overrides:
+            raise ReplayError(f"{', '.join(sorted(overrides))}: controller parameters need "
+                              "--check-controller")
+        opts = ReplayOptions(rate=args.rate, topics=args.topics,
+                             exclude_topics=args.exclude_topics, remap=args.remap,
+                             loop=args.loop, start_offset=args.start_offset,
+                             playback_duration=args.playback_duration, delay=args.delay,
+                             clock_hz=args.clock, start_paused=args.start_paused,
+                             wait_for_subscribers=args.wait_for_subscribers,
+                             domain_id=domain, progress=args.progress)
+        controls = Controls().install(stdin_toggle=sys.stdin is not None and sys.stdin.isatty())
+        report = replay(args.bag, opts, controls=controls)
+    except (BagError, ReplayError) as exc:
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 2
+    print(json.dumps(report.to_json(), indent=2) if args.json else format_report(report))
+    return report.exit_code
