@@ -15,98 +15,17 @@ from typing import Any, Optional, Sequence
 from biped_sim.model.params import (PLANTS, RunSettings, TORQUE_LAWS, WalkerParams, check_value,
                                     range_text, specs)
 from biped_sim.app.cliutil import domain_from_env, number
+from biped_sim.app.cli.common import (EXAMPLES, FIGURES_EXAMPLES, Parser, add_param_flags,
+                                      domain_id_type, params_from_args, step_size_type,
+                                      steps_type, table_args)
 from biped_sim.bag.contract import setup_environment
 
-EXAMPLES = {
-    "theory": """examples:
-  biped-walk theory                      # the paper's section 4 numbers beside ours
-  biped-walk theory --a 120 --json       # period-2 points x03, x04 at a = 120
-  biped-walk theory --beta 0.3 --c -4""",
-    "simulate": """examples:
-  biped-walk simulate --plant nonlinear --law exact --steps 1000
-  biped-walk simulate --plant linear --law paper --steps 50 --json
-  biped-walk simulate --a 120 --x0 -0.2 --steps 200""",
-    "floquet": """examples:
-  biped-walk floquet --plant linear --law paper     # the unstable direction (12) ignores
-  biped-walk floquet --plant nonlinear --law exact --json""",
-    "run": """examples:
-  biped-walk run --steps 50 --bag bags/walk.mcap           # the paper's period-1 gait, recorded
-  biped-walk run --params-file msg_configs/paper_period1.yaml --bag bags/p1.mcap
-  biped-walk run --plant nonlinear --law exact --steps 200 --processes --bag /tmp/nl.mcap
-  biped-walk run --a 120 --law exact --steps 300 --real-time 1   # watch it at wall-clock speed""",
-    "table": """examples:
-  biped-walk table                       # plant x law: steps walked from x0 = -0.21, multipliers
-  biped-walk table --markdown --steps 1000""",
-    "analyze": """examples:
-  biped-walk analyze bags/walk.mcap                # x_k, tau_k, u_k, p_k, period, fixed point vs (14)
-  biped-walk analyze bags/walk.mcap --json         # the same as JSON
-  biped-walk analyze bags/walk.mcap --plots figs/  # x_k series, return map, cobweb (PNG)""",
-    "info": """examples:
-  biped-walk info bags/run.mcap          # duration, start/end, per-topic type, count and QoS
-  biped-walk info bags/run.mcap --json   # the same as JSON
-  biped-walk info killed.mcap            # a bag without summary: read up to its last chunk""",
-    "bifurcation": """examples:
-  biped-walk bifurcation --param a --min 0.5 --max 300 --n 600 --out fig8.png   # the paper's Fig 8
-  biped-walk bifurcation --param a --min 110 --max 200 --n 400 --plant nonlinear --law exact --json
-  biped-walk bifurcation --param c --min -12 --max -1 --n 300 --a 117 --no-hybrid""",
-}
-
-
-FIGURES_EXAMPLES = """examples:
-  biped-walk figures --out docs                     # Figs 6-12, cobweb, stick figures (300 steps)
-  biped-walk figures --out /tmp/f --steps 40 --only fig6,fig7
-  biped-walk figures --out docs --keep-bags /tmp/bags --domain-id 42"""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors and exit code 2."""
-
-    def error(self, message: str) -> None:  # pragma: no cover - exercised via subprocess tests
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
-
-
-
-
-def add_param_flags(parser: argparse.ArgumentParser, table: type = WalkerParams,
-                    title: str = "walker parameters (defaults: the paper's section 4)") -> None:
-    """One flag per field of a parameter table (default WalkerParams), with unit and range."""
-    g = parser.add_argument_group(title)
-    for s in specs(table):
-        names = ["--" + s["name"].replace("_", "-")]
-        if s["flag"]:
-            names.insert(0, "--" + s["flag"])
-        unit = f" [{s['unit']}]" if s["unit"] else ""
-        help_ = f"{s['description']}{unit}; {range_text(s['name'])}; default {s['default']}"
-        kw: dict[str, Any] = dict(dest=s["name"], default=None, help=help_.replace("%", "%%"))
-        if s["choices"]:
-            kw["choices"] = s["choices"]
-        else:
-            kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
-        g.add_argument(*names, **kw)
-
-
-def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str, Any]:
-    """The flags of ``table`` the user gave (unset ones are left out)."""
-    return {s["name"]: getattr(args, s["name"]) for s in specs(table)
-            if getattr(args, s["name"], None) is not None}
-
-
-def params_from_args(args: argparse.Namespace) -> WalkerParams:
-    return WalkerParams.from_mapping(table_args(args))
-
-
-_steps = number(int, 0, 10_000_000)           # steps, transients, kept iterates
-_step_size = number(float, 0.0, 0.5, low_open=True)   # integrator step, normalised time
-_domain_id = number(int, 0, 232)              # valid ROS 2 domain ids
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="biped-walk", formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = Parser(prog="biped-walk", formatter_class=argparse.RawDescriptionHelpFormatter,
                      description="Semi-passive biped under a hip torque and a heel impulse "
                                  "(Zhou, Jiang & Jiang, Control and Decision 2023).",
                      epilog="\n\n".join(EXAMPLES.values()))
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     def add(name: str, help_: str) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_, description=help_, epilog=EXAMPLES[name],
@@ -117,8 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("theory", "closed forms of sections 2-3 beside the paper's printed values")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p = add("simulate", "walk N steps of a plant under a torque law (reference walker)")
-    p.add_argument("--steps", type=_steps, default=100, help="steps to walk (default 100)")
-    p.add_argument("--step-size", type=_step_size, default=None,
+    p.add_argument("--steps", type=steps_type, default=100, help="steps to walk (default 100)")
+    p.add_argument("--step-size", type=step_size_type, default=None,
                    help="integrator step, normalised time (default 0.05)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p = add("floquet", "fixed point and Floquet multipliers of the simulated return map")
@@ -130,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bag", metavar="PATH.mcap", help="record every topic to this MCAP file")
     p.add_argument("--processes", action="store_true",
                    help="simulator and controller as separate OS processes over DDS")
-    p.add_argument("--domain-id", type=_domain_id, default=None,
+    p.add_argument("--domain-id", type=domain_id_type, default=None,
                    help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID or 0)")
     p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                    help="MCAP chunk compression (default zstd, as rosbag2)")
@@ -138,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="progress bar on stderr (default: when stderr is a terminal)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p = add("table", "every plant x torque law: steps walked, final x_k or the fall, multipliers")
-    p.add_argument("--steps", type=_steps, default=1000, help="steps per walk (default 1000)")
+    p.add_argument("--steps", type=steps_type, default=1000, help="steps per walk (default 1000)")
     p.add_argument("--markdown", action="store_true", help="a Markdown table (for the README)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p = sub.add_parser("info", help="what is in a bag (like ros2 bag info)",
@@ -159,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write x_series.png, return_map.png, cobweb.png into DIR")
     _add_bifurcation_parser(add)
     from biped_sim.app.cli.replay import add_parser as _add_replay_parser
-    _add_replay_parser(sub, add_param_flags, _domain_id)
+    _add_replay_parser(sub, add_param_flags, domain_id_type)
     p = sub.add_parser("figures", help="the paper's Figs 6-12 (and a cobweb, stick figures) "
                        "from bags recorded through the ROS nodes",
                        description="record each scenario through the ROS nodes (one process) to "
@@ -167,11 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "(biped_sim/figures.py; docs/figures.md)", epilog=FIGURES_EXAMPLES,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="figures", help="output folder (default ./figures)")
-    p.add_argument("--steps", type=_steps, default=300, help="steps per recorded walk (default "
+    p.add_argument("--steps", type=steps_type, default=300, help="steps per recorded walk (default "
                    "300; the a = 120 walk falls at step 161: it needs >= 162 to show the fall)")
     p.add_argument("--keep-bags", metavar="DIR", default=None,
                    help="keep the recorded bags in DIR (default: a temporary folder, deleted)")
-    p.add_argument("--domain-id", type=_domain_id, default=None,
+    p.add_argument("--domain-id", type=domain_id_type, default=None,
                    help="ROS_DOMAIN_ID for the runs (default: $ROS_DOMAIN_ID or 0)")
     p.add_argument("--publish-rate", type=float, default=100.0,
                    help="joint_states rate of the recorded walks, Hz sim time (default 100)")
@@ -346,12 +265,12 @@ def _add_bifurcation_parser(add) -> None:
                    help="sweep end (default 300 for a, -0.05 for c)")
     p.add_argument("--n", type=int, default=600, dest="sweep_n",
                    help="number of swept values, 2 to 100000 (default 600)")
-    p.add_argument("--transient", type=_steps, default=1000,
+    p.add_argument("--transient", type=steps_type, default=1000,
                    help="map iterates discarded (default 1000)")
-    p.add_argument("--keep", type=_steps, default=64, help="map iterates kept (default 64)")
-    p.add_argument("--hybrid-transient", type=_steps, default=200,
+    p.add_argument("--keep", type=steps_type, default=64, help="map iterates kept (default 64)")
+    p.add_argument("--hybrid-transient", type=steps_type, default=200,
                    help="simulated steps discarded (default 200)")
-    p.add_argument("--hybrid-keep", type=_steps, default=32,
+    p.add_argument("--hybrid-keep", type=steps_type, default=32,
                    help="simulated steps kept (default 32)")
     p.add_argument("--no-hybrid", action="store_true", help="the stride map only, no walks "
                    "(the walks use --plant and --law; here --law defaults to exact)")

@@ -1,0 +1,91 @@
+"""What every ``biped-walk`` command shares: the parser class with one-line errors, the flags
+generated from the parameter table, ranged number types, and each command's examples."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from biped_sim.app.cliutil import number
+from biped_sim.model.params import WalkerParams, range_text, specs
+
+EXAMPLES = {
+    "theory": """examples:
+  biped-walk theory                      # the paper's section 4 numbers beside ours
+  biped-walk theory --a 120 --json       # period-2 points x03, x04 at a = 120
+  biped-walk theory --beta 0.3 --c -4""",
+    "simulate": """examples:
+  biped-walk simulate --plant nonlinear --law exact --steps 1000
+  biped-walk simulate --plant linear --law paper --steps 50 --json
+  biped-walk simulate --a 120 --x0 -0.2 --steps 200""",
+    "floquet": """examples:
+  biped-walk floquet --plant linear --law paper     # the unstable direction (12) ignores
+  biped-walk floquet --plant nonlinear --law exact --json""",
+    "run": """examples:
+  biped-walk run --steps 50 --bag bags/walk.mcap           # the paper's period-1 gait, recorded
+  biped-walk run --params-file msg_configs/paper_period1.yaml --bag bags/p1.mcap
+  biped-walk run --plant nonlinear --law exact --steps 200 --processes --bag /tmp/nl.mcap
+  biped-walk run --a 120 --law exact --steps 300 --real-time 1   # watch it at wall-clock speed""",
+    "table": """examples:
+  biped-walk table                       # plant x law: steps walked from x0 = -0.21, multipliers
+  biped-walk table --markdown --steps 1000""",
+    "analyze": """examples:
+  biped-walk analyze bags/walk.mcap                # x_k, tau_k, u_k, p_k, period, fixed point vs (14)
+  biped-walk analyze bags/walk.mcap --json         # the same as JSON
+  biped-walk analyze bags/walk.mcap --plots figs/  # x_k series, return map, cobweb (PNG)""",
+    "info": """examples:
+  biped-walk info bags/run.mcap          # duration, start/end, per-topic type, count and QoS
+  biped-walk info bags/run.mcap --json   # the same as JSON
+  biped-walk info killed.mcap            # a bag without summary: read up to its last chunk""",
+    "bifurcation": """examples:
+  biped-walk bifurcation --param a --min 0.5 --max 300 --n 600 --out fig8.png   # the paper's Fig 8
+  biped-walk bifurcation --param a --min 110 --max 200 --n 400 --plant nonlinear --law exact --json
+  biped-walk bifurcation --param c --min -12 --max -1 --n 300 --a 117 --no-hybrid""",
+}
+
+
+FIGURES_EXAMPLES = """examples:
+  biped-walk figures --out docs                     # Figs 6-12, cobweb, stick figures (300 steps)
+  biped-walk figures --out /tmp/f --steps 40 --only fig6,fig7
+  biped-walk figures --out docs --keep-bags /tmp/bags --domain-id 42"""
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and exit code 2."""
+
+    def error(self, message: str) -> None:  # pragma: no cover - exercised via subprocess tests
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def add_param_flags(parser: argparse.ArgumentParser, table: type = WalkerParams,
+                    title: str = "walker parameters (defaults: the paper's section 4)") -> None:
+    """One flag per field of a parameter table (default WalkerParams), with unit and range."""
+    g = parser.add_argument_group(title)
+    for s in specs(table):
+        names = ["--" + s["name"].replace("_", "-")]
+        if s["flag"]:
+            names.insert(0, "--" + s["flag"])
+        unit = f" [{s['unit']}]" if s["unit"] else ""
+        help_ = f"{s['description']}{unit}; {range_text(s['name'])}; default {s['default']}"
+        kw: dict[str, Any] = dict(dest=s["name"], default=None, help=help_.replace("%", "%%"))
+        if s["choices"]:
+            kw["choices"] = s["choices"]
+        else:
+            kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
+        g.add_argument(*names, **kw)
+
+
+def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str, Any]:
+    """The flags of ``table`` the user gave (unset ones are left out)."""
+    return {s["name"]: getattr(args, s["name"]) for s in specs(table)
+            if getattr(args, s["name"], None) is not None}
+
+
+def params_from_args(args: argparse.Namespace) -> WalkerParams:
+    return WalkerParams.from_mapping(table_args(args))
+
+
+steps_type = number(int, 0, 10_000_000)           # steps, transients, kept iterates
+step_size_type = number(float, 0.0, 0.5, low_open=True)   # integrator step, normalised time
+domain_id_type = number(int, 0, 232)              # valid ROS 2 domain ids
