@@ -8,8 +8,9 @@ in one run measures, best of ``--repeat``:
   decoding, messages/s;
 - :func:`biped_sim.bag.reader.iter_messages` over every message, messages/s;
 - the analysis: all messages of the bag / wall time of :func:`biped_sim.app.analysis.analyze`;
-- CDR decoding of the bag's joint_states: the hand parser against
-  ``rclpy.serialization.deserialize_message`` (why the hand parser);
+- CDR decoding of the bag's joint_states: the hand parser (:mod:`biped_sim.bag.cdr`) against
+  ``rclpy.serialization.deserialize_message`` and rosbags' ``deserialize_cdr`` (why the hand
+  parser);
 - memory: peak RSS growth (``VmHWM`` after minus before ``analyze``, each bag in a fresh
   interpreter) and the tracemalloc peak of ``analyze``, 10k-step bag vs 1k-step bag.
 
@@ -82,6 +83,7 @@ def main() -> int:
     from mcap.reader import make_reader
 
     from biped_sim.app import analysis
+    from biped_sim.bag import cdr
     from biped_sim.bag.reader import iter_messages, open_bag
 
     tmp = None
@@ -116,8 +118,12 @@ def main() -> int:
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     js = [m[4] for m, _ in zip(iter_messages(bag, ["/joint_states"]), range(50_000))]
-    t_hand, _ = best(lambda: [analysis.parse_joint_state(x) for x in js], args.repeat)
+    t_hand, _ = best(lambda: [cdr.parse_joint_state(x) for x in js], args.repeat)
     t_rcl, _ = best(lambda: [deserialize_message(x, JointState) for x in js], args.repeat)
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    t_rb, _ = best(lambda: [store.deserialize_cdr(x, "sensor_msgs/msg/JointState") for x in js],
+                   args.repeat)
 
     # memory
     import tracemalloc
@@ -144,7 +150,8 @@ def main() -> int:
         analysis_over_raw=(n_msgs / t_an) / (n_msgs / t_raw),
         iter_messages_over_raw=(n_msgs / t_it) / (n_msgs / t_raw),
         decode_joint_state_us=dict(hand=1e6 * t_hand / len(js), rclpy=1e6 * t_rcl / len(js),
-                                   rclpy_over_hand=t_rcl / t_hand),
+                                   rclpy_over_hand=t_rcl / t_hand,
+                                   rosbags=1e6 * t_rb / len(js), rosbags_over_hand=t_rb / t_hand),
         memory=mem,
         memory_ratio=dict(
             rss_peak_10k_over_1k=mem["big"]["rss_peak_kib"] / mem["small"]["rss_peak_kib"],
@@ -167,7 +174,8 @@ def main() -> int:
               f"{args.steps} steps")
         dj = out["decode_joint_state_us"]
         print(f"JointState decode: hand parser {dj['hand']:.2f} us, rclpy deserialize_message "
-              f"{dj['rclpy']:.2f} us ({dj['rclpy_over_hand']:.1f}x slower)")
+              f"{dj['rclpy']:.2f} us ({dj['rclpy_over_hand']:.1f}x slower), rosbags deserialize_cdr "
+              f"{dj['rosbags']:.2f} us ({dj['rosbags_over_hand']:.1f}x slower)")
         for label in ("small", "big"):
             m = mem[label]
             print(f"memory, {m['steps']:>6} steps ({m['bag_bytes'] / 1e6:6.1f} MB bag): process "

@@ -114,7 +114,7 @@ def write_readme(path: str, rows) -> None:
         "`command`/`domain_id` metadata are not. Read them with `biped-walk info BAG`,",
         "`biped-walk analyze BAG`, `biped_sim.bag.reader.open_bag` / `iter_messages`, or Foxglove.",
         "",
-        "The outcome column is checked against the bags by `tests/test_figures.py`.",
+        "The outcome column is checked against the bags by `tests/unit/test_figures.py`.",
         "",
         "| file | command | steps | outcome | size | messages | what it shows |",
         "|---|---|---|---|---|---|---|",

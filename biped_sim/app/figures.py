@@ -8,8 +8,8 @@ Every figure of a simulated gait is drawn from an MCAP bag recorded through the 
 :mod:`biped_sim.theory.bifurcation`, with the step starts of the recorded walks laid over it.
 
 No pyplot and no backend choice here (``matplotlib.figure.Figure`` only); the CLI selects Agg.
-No rclpy at import: :func:`read_walk` imports the message classes and
-``rclpy.serialization`` when it is called, :func:`record` imports :mod:`biped_sim.app.run`.
+No rclpy in reading: :func:`read_walk` decodes with :func:`biped_sim.bag.walk.rebuild_walk`;
+:func:`record` imports :mod:`biped_sim.app.run` (the ROS nodes) when it is called.
 
 Figures (file names under ``out``):
 
@@ -38,10 +38,12 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from biped_sim.bag import contract
+from biped_sim.bag.reader import open_bag
+from biped_sim.bag.walk import KIND_START, KIND_STRIKE, rebuild_walk, values_at
 from biped_sim.model import kinematics
 from biped_sim.model.params import RunSettings, WalkerParams, specs
 from biped_sim.theory.closed_form import fixed_points, period2_points, feasible_a_range, a1 as a1_of, stride_map
-from biped_sim.model.units import NS_PER_S, Units
 
 __all__ = ["FiguresError", "Scenario", "Walk", "SCENARIOS", "FIGURES", "read_walk", "record",
            "make_figures", "scenario_params"]
@@ -154,94 +156,49 @@ class Walk:
         return f"{self.state} after {self.steps_walked} steps"
 
 
-_KIND_ORDER = {2: 0, 0: 1, 1: 2}     # at one stamp: the strike, then the next step's start
-
-
 def read_walk(path: str) -> Walk:
     """Decode a bag recorded by ``biped-walk run`` into a :class:`Walk` (model units).
+
+    The bag is read by :func:`biped_sim.bag.walk.rebuild_walk` (every joint state kept: the
+    figures draw the swing). ``u[i]`` is the torque stamped at step start ``i``, ``p[i]`` the
+    impulse stamped at heel strike ``i`` (NaN where none).
 
     Raises
     ------
     FiguresError
         If the bag holds no step start (nothing was walked) or lacks its parameters record.
     """
-    from rclpy.serialization import deserialize_message
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import Vector3Stamped
-    from sensor_msgs.msg import JointState
-
-    from biped_sim.bag import contract
-    from biped_sim.bag.reader import iter_messages, open_bag
-
     bag = open_bag(path)
     meta = bag.metadata.get(contract.PARAMETERS_RECORD)
     if meta is None:
         raise FiguresError(f"{path}: no biped_walker/parameters metadata "
                            "(not a biped-walk run bag)")
-    walker_names = {s["name"] for s in specs(WalkerParams)}
-    decoded = contract.decode_parameters(meta)
-    params = WalkerParams.from_mapping({k: v for k, v in decoded.items() if k in walker_names})
-    settings = {k: v for k, v in meta.items() if k not in walker_names}
-    units = Units.of(params)
-    T = units.time
-
-    def ns(stamp) -> int:
-        return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
-
-    rows: list[tuple[int, int, np.ndarray]] = []      # (stamp ns, kind, state)
-    torque: dict[int, float] = {}
-    impulse: dict[int, float] = {}
-    final = None
-    def absolute(name: str) -> str:      # the bag holds resolved names: /joint_states
-        return name if name.startswith("/") else "/" + name
-
-    JS, HS, TQ, IM, DG = (absolute(n) for n in (contract.JOINT_STATES, contract.HEEL_STRIKE, contract.HIP_TORQUE_CMD,
-                                                 contract.HEEL_IMPULSE_CMD, contract.DIAGNOSTICS))
-    for topic, _type, _log, _pub, data in iter_messages(bag, [JS, HS, TQ, IM, DG]):
-        if topic == JS or topic == HS:
-            m = deserialize_message(data, JointState)
-            kind = 2 if topic == HS else (0 if len(m.effort) == 0 else 1)
-            rows.append((ns(m.header.stamp), kind, units.state_model(m.position, m.velocity)))
-        elif topic == TQ:
-            m = deserialize_message(data, JointState)
-            torque[ns(m.header.stamp)] = (units.u_from_torque(float(m.effort[0]))
-                                          if len(m.effort) == 1 else math.nan)
-        elif topic == IM:
-            m = deserialize_message(data, Vector3Stamped)
-            impulse[ns(m.header.stamp)] = units.p_from_impulse(float(m.vector.x))
-        else:
-            m = deserialize_message(data, DiagnosticArray)
-            for st in m.status:
-                vals = {kv.key: kv.value for kv in st.values}
-                if st.name == contract.SIMULATOR_NODE and vals.get("state") in contract.FINAL_STATES:
-                    final = (vals["state"], st.message, vals)
-    rows.sort(key=lambda r: (r[0], _KIND_ORDER[r[1]]))
-    if not any(r[1] == 0 for r in rows):
+    rec = rebuild_walk(bag, required=(), samples=True)
+    if not rec.start_ns.size:
         raise FiguresError(f"{path}: no step start on {contract.JOINT_STATES}: nothing was walked")
-    t = np.array([r[0] for r in rows], dtype=float) * 1e-9 / T
-    s = np.array([r[2] for r in rows], dtype=float)
-    kind = np.array([r[1] for r in rows], dtype=int)
-    k = np.cumsum(kind == 0) - 1
-    # a strike belongs to the step before the start that shares its stamp: cumsum already
-    # counts it there, as the strike sorts first
-    st_mask, sk_mask = kind == 0, kind == 2
-    start_ns = [r[0] for r in rows if r[1] == 0]
-    strike_ns = [r[0] for r in rows if r[1] == 2]
+    params = rec.params
+    walker_names = {s["name"] for s in specs(WalkerParams)}
+    settings = {k: v for k, v in meta.items() if k not in walker_names}
+    kind = rec.sample_kind
+    t = rec.sample_ns.astype(float) * 1e-9 / params.time_scale
+    s = rec.sample_states
+    # a strike belongs to the step before the start that shares its stamp: it sorts first
+    k = np.cumsum(kind == KIND_START) - 1
+    st_mask, sk_mask = kind == KIND_START, kind == KIND_STRIKE
     n_steps = int(st_mask.sum())
-    u = np.full(n_steps, np.nan)
+    u = values_at(rec.torque_ns, rec.torque_u, rec.start_ns)
     p = np.full(n_steps, np.nan)
-    for i, st_ns in enumerate(start_ns):
-        u[i] = torque.get(st_ns, np.nan)
-    for i, sk_ns in enumerate(strike_ns):
-        if i < n_steps:
-            p[i] = impulse.get(sk_ns, np.nan)
+    m = min(n_steps, rec.strike_ns.size)
+    p[:m] = values_at(rec.impulse_ns, rec.impulse_p, rec.strike_ns[:m])
     strikes = s[sk_mask]
     foot = [0.0]
     for y in strikes:
         foot.append(kinematics.next_stance_foot(float(y[0]), float(y[2]), foot[-1],
                                                 params.leg_length))
-    state, message, vals = final if final else ("unknown", "no final status recorded", {})
-    steps_walked = int(vals.get("steps_walked", strikes.shape[0]))
+    final = rec.final
+    state, message = (final["state"], final["message"]) if final else (
+        "unknown", "no final status recorded")
+    steps_walked = int(rec.final_values.get("steps_walked", strikes.shape[0]))
     fall_step = steps_walked if state == "fell" else None
     return Walk(path=path, params=params, settings=settings, t=t, s=s, k=k, kind=kind,
                 starts_t=t[st_mask], starts=s[st_mask], strikes_t=t[sk_mask], strikes=strikes,

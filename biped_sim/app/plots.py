@@ -5,7 +5,6 @@ bifurcation diagram of the stride map (13). Figures of the paper (Figs 6-12) are
 """
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -132,17 +131,24 @@ def plot_bifurcation(result: Bifurcation, path: str) -> None:
     ax.set_title(f"Bifurcation of the stride map (13) over {p}, {other}, "
                  f"beta = {r.params.strike_angle:g}\n{dtxt}", fontsize=10)
     ax.legend(fontsize=7, loc="lower left")
-    ax2.plot(vals, r.lyapunov, "-", color="k", lw=0.8, label="map: mean log|f'(x_k)|")
-    if r.hybrid is not None:
-        hl = np.array([h["lyapunov"] for h in r.hybrid], dtype=float)
-        ax2.plot(vals, hl, "o", ms=2.5, mfc="none", color="tab:orange",
-                 label="walker: mean log|dx_{k+1}/dx_k|")
-    ax2.axhline(0.0, color="0.4", lw=0.6)
-    fin = r.lyapunov[np.isfinite(r.lyapunov)]
-    if fin.size:
-        ax2.set_ylim(max(float(np.min(fin)), -3.0) - 0.1, float(np.max(fin)) + 0.1)
-    ax2.set_ylabel("Lyapunov exponent")
-    ax2.set_xlabel(f"{p} (impulse law (6) {'gain' if p == 'a' else 'offset'})")
-    ax2.legend(fontsize=7, loc="lower left")
+    _lyapunov_panel(ax2, r)
     ax2.set_xlim(lo_v, hi_v)
     fig.savefig(path, dpi=130)
+
+
+def _lyapunov_panel(ax, result: Bifurcation) -> None:
+    """The lower panel of :func:`plot_bifurcation`: the Lyapunov exponents of the map (mean
+    ``log|f'(x_k)|``) and, if simulated, of the walker."""
+    r, p = result, result.param
+    ax.plot(r.values, r.lyapunov, "-", color="k", lw=0.8, label="map: mean log|f'(x_k)|")
+    if r.hybrid is not None:
+        hl = np.array([h["lyapunov"] for h in r.hybrid], dtype=float)
+        ax.plot(r.values, hl, "o", ms=2.5, mfc="none", color="tab:orange",
+                label="walker: mean log|dx_{k+1}/dx_k|")
+    ax.axhline(0.0, color="0.4", lw=0.6)
+    fin = r.lyapunov[np.isfinite(r.lyapunov)]
+    if fin.size:
+        ax.set_ylim(max(float(np.min(fin)), -3.0) - 0.1, float(np.max(fin)) + 0.1)
+    ax.set_ylabel("Lyapunov exponent")
+    ax.set_xlabel(f"{p} (impulse law (6) {'gain' if p == 'a' else 'offset'})")
+    ax.legend(fontsize=7, loc="lower left")

@@ -9,7 +9,6 @@ import struct
 
 METADATA_VERSION = 9          # rosbag2 Jazzy's BagMetadata version (string QoS policy names)
 ROS_DISTRO = "jazzy"
-INFINITE_NS = None            # a duration of None means "infinite" (RMW_DURATION_INFINITE)
 RMW_DURATION_INFINITE = (9223372036, 854775807)   # rmw/types.h: {INT64_MAX / 1e9, INT64_MAX % 1e9}
 
 MAGIC = b"\x89MCAP0\r\n"

@@ -3,62 +3,94 @@
 Writing (:func:`qos_profiles_yaml`) follows rosbag2_storage ``qos.cpp`` for metadata version 9
 (policy names as strings, durations as ``{sec, nsec}``); reading (:func:`parse_offered_qos`)
 takes every form rosbag2 versions 4 to 9 wrote; :func:`playback_qos` is rosbag2 play's rule for
-what to offer. No rclpy.
+what to offer. :func:`rosbag2_yaml` is the YAML emitter of the bag (this text and the
+``serialized_metadata`` of :mod:`.writer`): PyYAML's safe dumper set to yaml-cpp's block
+style, as rosbag2's ``YAML::Dump`` writes it. No rclpy.
 """
 from __future__ import annotations
 
 import json
 import re
-
-import yaml
 from typing import Any, Optional
 
+import yaml
+
 from biped_sim.bag import contract
-from biped_sim.bag.format import INFINITE_NS, RMW_DURATION_INFINITE, BagError
+from biped_sim.bag.format import RMW_DURATION_INFINITE, BagError
 from biped_sim.model.units import NS_PER_S
 
-# -- YAML in rosbag2's (yaml-cpp's) block style ----------------------------------------------
+# -- YAML in rosbag2's (yaml-cpp's) block style, by PyYAML ----------------------------------
 
-_PLAIN = re.compile(r"^[A-Za-z_/][A-Za-z0-9_./\-]*$")
+# a string yaml-cpp writes plain (the whole string: fullmatch); any other is double-quoted
+_PLAIN = re.compile(r"[A-Za-z_/][A-Za-z0-9_./\-]*")
 _NOT_PLAIN = {"true", "false", "yes", "no", "on", "off", "null", "y", "n", "~"}
 
 
-def _scalar(v) -> str:
-    if v is None:
-        return "~"
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    s = str(v)
-    if _PLAIN.match(s) and s.lower() not in _NOT_PLAIN:
-        return s
-    return json.dumps(s, ensure_ascii=False)   # a YAML double-quoted scalar
+class _Key(str):
+    """A mapping key: PyYAML's own choice of style (plain wherever YAML allows it)."""
 
 
-def block_yaml(node, indent: int = 0) -> list[str]:
-    """Block-style lines of a dict/list tree (insertion order), like ``YAML::Dump``."""
-    pad = " " * indent
-    lines: list[str] = []
-    if isinstance(node, dict):
-        for k, v in node.items():
-            if isinstance(v, dict) and v:
-                lines.append(f"{pad}{k}:")
-                lines.extend(block_yaml(v, indent + 2))
-            elif isinstance(v, list):
-                lines.append(f"{pad}{k}:")
-                lines.extend(block_yaml(v, indent + 2) if v else [f"{pad}  []"])
-            else:
-                lines.append(f"{pad}{k}: {_scalar(None if v == {} else v)}")
-        return lines
-    for item in node:
-        if isinstance(item, (dict, list)) and item:
-            sub = block_yaml(item, indent + 2)
-            lines.append(f"{pad}- {sub[0].lstrip()}")
-            lines.extend(sub[1:])
-        else:
-            lines.append(f"{pad}- {_scalar(item)}")
-    return lines
+class _Rosbag2Dumper(yaml.SafeDumper):
+    r"""``yaml.SafeDumper`` set to write what ``YAML::Dump`` (yaml-cpp) writes for rosbag2.
+
+    Differences from PyYAML's defaults, each as yaml-cpp does it: a sequence inside a mapping is
+    indented; an empty sequence as a mapping value stands on its own line (``key:\n  []``);
+    a double-quoted scalar escapes as JSON does (non-ASCII text raw; PyYAML would write
+    ``\U...`` for characters outside the BMP).
+    """
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
+        super().increase_indent(flow, False)
+
+    def expect_flow_sequence(self) -> None:
+        if not self.flow_level and self.mapping_context and not self.simple_key_context:
+            indent = self.indent
+            self.indent = (indent or 0) + self.best_indent
+            self.write_indent()
+            self.indent = indent
+        super().expect_flow_sequence()
+
+    def write_double_quoted(self, text: str, split: bool = True) -> None:
+        self.write_indicator(json.dumps(text, ensure_ascii=False), True)
+
+
+def _represent_str(dumper: _Rosbag2Dumper, data: str) -> yaml.ScalarNode:
+    plain = _PLAIN.fullmatch(data) is not None and data.lower() not in _NOT_PLAIN
+    return dumper.represent_scalar("tag:yaml.org,2002:str", data, style=None if plain else '"')
+
+
+def _represent_key(dumper: _Rosbag2Dumper, data: _Key) -> yaml.ScalarNode:
+    return dumper.represent_scalar("tag:yaml.org,2002:str", str(data))
+
+
+def _represent_none(dumper: _Rosbag2Dumper, _data) -> yaml.ScalarNode:
+    return dumper.represent_scalar("tag:yaml.org,2002:null", "~")
+
+
+def _represent_dict(dumper: _Rosbag2Dumper, data: dict) -> yaml.Node:
+    if not data:                                       # yaml-cpp: an empty map value is ~
+        return _represent_none(dumper, None)
+    return dumper.represent_mapping("tag:yaml.org,2002:map",
+                                    [(_Key(k), v) for k, v in data.items()])
+
+
+_Rosbag2Dumper.add_representer(str, _represent_str)
+_Rosbag2Dumper.add_representer(_Key, _represent_key)
+_Rosbag2Dumper.add_representer(type(None), _represent_none)
+_Rosbag2Dumper.add_representer(dict, _represent_dict)
+
+
+def rosbag2_yaml(node) -> str:
+    """A tree of dicts (insertion order), lists, str, int, bool and None as ``YAML::Dump`` writes it.
+
+    Block style, two-space indents, no final newline; strings plain when yaml-cpp would write
+    them plain (``_PLAIN``, not a YAML 1.1 keyword), else double-quoted; None and ``{}`` as
+    ``~``. Byte for byte what the hand-written emitter of earlier versions wrote
+    (``tests/unit/test_bag.py`` holds its frozen outputs), so bags are unchanged.
+    """
+    text = yaml.dump(node, Dumper=_Rosbag2Dumper, default_flow_style=False, sort_keys=False,
+                     allow_unicode=True, width=1 << 30)
+    return text[:-1] if text.endswith("\n") else text
 
 
 def _duration(ns: Optional[int]) -> dict:
@@ -67,7 +99,7 @@ def _duration(ns: Optional[int]) -> dict:
     else:
         if ns < 0:
             raise BagError(f"QoS duration {ns} ns is negative; accepted: >= 0 or None (infinite)")
-        sec, nsec = divmod(int(ns), 1_000_000_000)
+        sec, nsec = divmod(int(ns), NS_PER_S)
     return {"sec": sec, "nsec": nsec}
 
 
@@ -105,9 +137,7 @@ def qos_profiles_yaml(profiles: list[dict]) -> str:
             "avoid_ros_namespace_conventions": bool(p.get("avoid_ros_namespace_conventions",
                                                           False)),
         })
-    return "\n".join(block_yaml(seq)) if seq else "[]"
-
-
+    return rosbag2_yaml(seq)
 
 
 # -- QoS from the bag (no rclpy) -------------------------------------------------------------

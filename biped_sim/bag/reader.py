@@ -247,6 +247,74 @@ def _read_summary(f, path: str, size: int):
     return summary, metadata
 
 
+def _from_summary(path: str, size: int, profile: str, library: str, found) -> tuple:
+    """(Bag, counts by channel, channels, schemas) of a finished file, from its summary."""
+    summary, metadata = found
+    st = summary.statistics
+    counts = dict(st.channel_message_counts)
+    channels = {cid: (c.topic, c.schema_id, c.message_encoding, dict(c.metadata))
+                for cid, c in summary.channels.items()}
+    schemas = {sid: (s.name, s.encoding) for sid, s in summary.schemas.items()}
+    chunks = sorted((ci.chunk_start_offset, ci.chunk_length) for ci in summary.chunk_indexes)
+    compression = {ci.compression or "none" for ci in summary.chunk_indexes}
+    bag = Bag(path=path, size_bytes=size, profile=profile, library=library,
+              compression=compression, start_ns=st.message_start_time,
+              end_ns=st.message_end_time, duration_ns=st.message_end_time - st.message_start_time,
+              message_count=st.message_count, topics={}, metadata=metadata,
+              _chunks=chunks if chunks else None)
+    return bag, counts, channels, schemas
+
+
+def _from_scan(f, path: str, size: int, profile: str, library: str) -> tuple:
+    """(Bag, counts by channel, channels, schemas) by one linear pass (no summary: recovery)."""
+    scan = _Scan(f, size)
+    counts: dict[int, int] = {}
+    start = end = None
+    n = 0
+    for (cid, _seq, log, _pub), _data in scan.messages():
+        counts[cid] = counts.get(cid, 0) + 1
+        n += 1
+        if start is None or log < start:
+            start = log
+        if end is None or log > end:
+            end = log
+    recovered = not scan.complete
+    note = None
+    if recovered:
+        note = (f"file truncated at byte {scan.truncated_at} of {size} (no summary): "
+                f"read {n} messages up to the last complete chunk")
+    bag = Bag(path=path, size_bytes=size, profile=profile, library=library,
+              compression=scan.compressions, start_ns=start or 0, end_ns=end or 0,
+              duration_ns=(end - start) if n else 0, message_count=n, topics={},
+              metadata=scan.metadata, recovered=recovered, recovery_note=note,
+              _scan_limit=scan.truncated_at if recovered else None)
+    return bag, counts, scan.channels, scan.schemas
+
+
+def _add_topics(bag: Bag, counts: dict, channels: dict, schemas: dict) -> None:
+    """Fill ``bag.topics`` and ``bag._channels``; BagError for a channel we cannot decode."""
+    path = bag.path
+    for cid, (topic, sid, enc, meta) in sorted(channels.items()):
+        type_name = schemas.get(sid, ("", ""))[0]
+        if enc != "cdr":
+            raise BagError(f"{path}: topic {topic!r} has message encoding {enc!r}; "
+                           "accepted: 'cdr'")
+        if not type_name:
+            raise BagError(f"{path}: topic {topic!r} has no schema (message type unknown); "
+                           "accepted: channels with a ros2msg schema")
+        if find_msg_file(type_name) is None:
+            raise BagError(f"{path}: topic {topic!r} has unknown message type {type_name!r} "
+                           "(no .msg definition installed); accepted: types of the installed "
+                           "message packages, e.g. sensor_msgs/msg/JointState")
+        bag._channels[cid] = (topic, type_name)
+        prev = bag.topics.get(topic)
+        count = counts.get(cid, 0) + (prev.count if prev else 0)
+        bag.topics[topic] = TopicInfo(topic=topic, type=type_name, count=count,
+                                      qos=meta.get("offered_qos_profiles", ""),
+                                      type_hash=meta.get("topic_type_hash", ""),
+                                      message_encoding=enc)
+
+
 def open_bag(path) -> Bag:
     """Open and validate a bag: the summary when present, else a streaming (recovery) pass.
 
@@ -270,64 +338,10 @@ def open_bag(path) -> Bag:
                            "biped-walk bags)")
         found = _read_summary(f, path, size)
         if found is not None:
-            summary, metadata = found
-            st = summary.statistics
-            counts = dict(st.channel_message_counts)
-            channels = {cid: (c.topic, c.schema_id, c.message_encoding, dict(c.metadata))
-                        for cid, c in summary.channels.items()}
-            schemas = {sid: (s.name, s.encoding) for sid, s in summary.schemas.items()}
-            chunks = sorted((ci.chunk_start_offset, ci.chunk_length)
-                            for ci in summary.chunk_indexes)
-            compression = {ci.compression or "none" for ci in summary.chunk_indexes}
-            bag = Bag(path=path, size_bytes=size, profile=profile, library=library,
-                      compression=compression, start_ns=st.message_start_time,
-                      end_ns=st.message_end_time,
-                      duration_ns=st.message_end_time - st.message_start_time,
-                      message_count=st.message_count, topics={}, metadata=metadata,
-                      _chunks=chunks if chunks else None)
+            bag, counts, channels, schemas = _from_summary(path, size, profile, library, found)
         else:
-            scan = _Scan(f, size)
-            counts: dict[int, int] = {}
-            start = end = None
-            n = 0
-            for (cid, _seq, log, _pub), _data in scan.messages():
-                counts[cid] = counts.get(cid, 0) + 1
-                n += 1
-                if start is None or log < start:
-                    start = log
-                if end is None or log > end:
-                    end = log
-            channels, schemas = scan.channels, scan.schemas
-            recovered = not scan.complete
-            limit = scan.truncated_at if recovered else None
-            note = None
-            if recovered:
-                note = (f"file truncated at byte {scan.truncated_at} of {size} (no summary): "
-                        f"read {n} messages up to the last complete chunk")
-            bag = Bag(path=path, size_bytes=size, profile=profile, library=library,
-                      compression=scan.compressions, start_ns=start or 0, end_ns=end or 0,
-                      duration_ns=(end - start) if n else 0, message_count=n, topics={},
-                      metadata=scan.metadata, recovered=recovered, recovery_note=note,
-                      _scan_limit=limit)
-    for cid, (topic, sid, enc, meta) in sorted(channels.items()):
-        type_name = schemas.get(sid, ("", ""))[0]
-        if enc != "cdr":
-            raise BagError(f"{path}: topic {topic!r} has message encoding {enc!r}; "
-                           "accepted: 'cdr'")
-        if not type_name:
-            raise BagError(f"{path}: topic {topic!r} has no schema (message type unknown); "
-                           "accepted: channels with a ros2msg schema")
-        if find_msg_file(type_name) is None:
-            raise BagError(f"{path}: topic {topic!r} has unknown message type {type_name!r} "
-                           "(no .msg definition installed); accepted: types of the installed "
-                           "message packages, e.g. sensor_msgs/msg/JointState")
-        bag._channels[cid] = (topic, type_name)
-        prev = bag.topics.get(topic)
-        count = counts.get(cid, 0) + (prev.count if prev else 0)
-        bag.topics[topic] = TopicInfo(topic=topic, type=type_name, count=count,
-                                      qos=meta.get("offered_qos_profiles", ""),
-                                      type_hash=meta.get("topic_type_hash", ""),
-                                      message_encoding=enc)
+            bag, counts, channels, schemas = _from_scan(f, path, size, profile, library)
+    _add_topics(bag, counts, channels, schemas)
     return bag
 
 

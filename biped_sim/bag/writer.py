@@ -5,7 +5,7 @@ type, encoding ``ros2msg``, name ``pkg/msg/Type``, data = :func:`~biped_sim.bag.
 one channel per topic, message encoding ``cdr``, metadata ``offered_qos_profiles``
 (:func:`~biped_sim.bag.qos.qos_profiles_yaml`) and ``topic_type_hash``; at close, a metadata
 record ``rosbag2`` with key ``serialized_metadata``: the YAML of the bag information as
-``MCAPStorage::update_metadata`` writes it. Every chunk reaches the OS when written, so a
+``MCAPStorage::update_metadata`` writes it (:func:`~biped_sim.bag.qos.rosbag2_yaml`). Every chunk reaches the OS when written, so a
 SIGKILLed writer leaves a recoverable prefix (:mod:`.reader`).
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Optional
 
 from biped_sim.bag.format import METADATA_VERSION, ROS_DISTRO, BagError
-from biped_sim.bag.qos import block_yaml
+from biped_sim.bag.qos import rosbag2_yaml
 from biped_sim.bag.schema import schema_text, split_type
 
 # -- writing ---------------------------------------------------------------------------------
@@ -184,7 +184,7 @@ class BagWriter:
             "custom_data": dict(self._custom_data) or None,
             "ros_distro": ROS_DISTRO,
         }
-        return "\n".join(block_yaml(info))
+        return rosbag2_yaml(info)
 
     def close(self) -> None:
         """Write the ``rosbag2`` metadata record, the summary and the footer; idempotent."""

@@ -36,12 +36,15 @@ import pytest
 
 from biped_controller import laws
 from biped_sim.app import analysis
+from biped_sim.bag import cdr
+from biped_sim.bag.walk import WalkError
 from biped_sim.model.params import RunSettings, WalkerParams
 from biped_sim.bag.format import BagError
 from biped_sim.bag.writer import BagWriter
 from biped_sim.bag.reader import open_bag, iter_messages
 from biped_sim.bag.qos import qos_profiles_yaml
 from biped_sim.model.hybrid import walk
+from biped_sim.theory.fit import estimate_fixed_point, period_of
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 VALUES_TOL = 1e-12
@@ -249,18 +252,18 @@ def test_period_of_synthetic_orbits():
     x = [-0.21]
     for _ in range(20000):
         x.append(stride_map(x[-1], q))
-    per = analysis.period_of(x)
+    per = period_of(x)
     assert per["period"] == 2 and per["status"] == "settled", per
     from biped_sim.theory.closed_form import period2_points
     x03, x04 = period2_points(q)
     assert np.allclose(per["points"], sorted([x03, x04]), atol=1e-9), (per["points"], x03, x04)
     rng = np.random.default_rng(1)
-    assert analysis.period_of(rng.uniform(-0.21, -0.20, 100))["period"] == "aperiodic"
-    assert analysis.period_of([-0.2] * 10)["period"] == 1
+    assert period_of(rng.uniform(-0.21, -0.20, 100))["period"] == "aperiodic"
+    assert period_of([-0.2] * 10)["period"] == 1
 
 
 def test_fit_on_a_constant_orbit_says_why():
-    fit = analysis.estimate_fixed_point([-0.2083] * 30)
+    fit = estimate_fixed_point([-0.2083] * 30)
     assert fit["multiplier"] is None and fit["fixed_point"] == -0.2083, fit
     assert "constant" in fit["method"], fit
 
@@ -278,19 +281,19 @@ def test_hand_parser_equals_rclpy_deserialize(lin117):
         seen.add(key)
         msg = deserialize_message(data, node_support.msg_class(type_name))
         if type_name == "sensor_msgs/msg/JointState":
-            st, pos, vel, eff = analysis.parse_joint_state(data)
+            st, pos, vel, eff = cdr.parse_joint_state(data)
             assert (pos, vel, eff) == (tuple(msg.position), tuple(msg.velocity),
                                        tuple(msg.effort)), topic
             assert st == node_support.stamp_ns(msg.header.stamp), topic
         elif type_name == "geometry_msgs/msg/Vector3Stamped":
-            st, x, y, z = analysis.parse_vector3_stamped(data)
+            st, x, y, z = cdr.parse_vector3_stamped(data)
             assert (st, x, y, z) == (node_support.stamp_ns(msg.header.stamp), msg.vector.x, msg.vector.y,
                                      msg.vector.z)
         elif type_name == "std_msgs/msg/Float64MultiArray":
-            labels, vals = analysis.parse_float64_multiarray(data)
+            labels, vals = cdr.parse_float64_multiarray(data)
             assert labels == [d.label for d in msg.layout.dim] and vals == tuple(msg.data)
         elif type_name == "diagnostic_msgs/msg/DiagnosticArray":
-            st, statuses = analysis.parse_diagnostic_array(data)
+            st, statuses = cdr.parse_diagnostic_array(data)
             assert st == node_support.stamp_ns(msg.header.stamp)
             assert [(s["level"], s["name"], s["message"], s["hardware_id"], s["values"])
                     for s in statuses] == [
@@ -378,7 +381,7 @@ def test_bad_bag_is_one_line_and_exit_2(tmp_path, kind, words):
     assert len(lines) == 1 and "Traceback" not in out.stderr, f"{kind}: {out.stderr!r}"
     assert words in lines[0], f"{kind}: {lines[0]!r} lacks {words!r}"
     assert out.stdout == "", out.stdout
-    with pytest.raises((BagError, analysis.AnalysisError)):
+    with pytest.raises((BagError, WalkError)):
         analysis.analyze(path)
 
 

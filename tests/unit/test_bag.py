@@ -21,7 +21,8 @@ from biped_sim.bag.format import BagError
 from biped_sim.bag.writer import BagWriter
 from biped_sim.bag.schema import _PRIMITIVES, find_msg_file, schema_text
 from biped_sim.bag.reader import iter_messages, open_bag
-from biped_sim.bag.qos import qos_profiles_yaml
+from biped_sim.bag.format import RMW_DURATION_INFINITE
+from biped_sim.bag.qos import qos_profiles_yaml, rosbag2_yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 QOS_RELIABLE = dict(history="keep_last", depth=1000, reliability="reliable",
@@ -270,6 +271,642 @@ def test_offered_qos_profiles_format():
                           "avoid_ros_namespace_conventions"], "rosbag2's key order"
     with pytest.raises(BagError, match="reliability"):
         qos_profiles_yaml([dict(reliability="sometimes")])
+
+
+# -- YAML by PyYAML: byte for byte what the hand-written emitter (before PyYAML) wrote ---------
+# The inputs are the shapes the writer emits (dicts, lists, str, int, bool, None; dicts of
+# scalars, lists and dicts at any depth). Outside them the old emitter wrote YAML that does not
+# decode to its input, which PyYAML does not reproduce: a plain-looking string that ends in a
+# newline ("x\n" was written plain, read back as "x"), an empty list as a sequence item (written
+# as the string "[]"), keys that YAML must quote (written raw). None of those can reach a bag:
+# topic names, types, type hashes, QoS text, a ``.mcap`` file name and the recorder's
+# custom_data.
+
+# (tree, what the hand-written YAML emitter before PyYAML wrote for it), frozen
+FROZEN_TREES = [
+    ({'a': 1},
+     'a: 1'),
+    ({'a': None,
+      'b': True,
+      'c': False,
+      'd': 0,
+      'e': -5,
+      'f': 9223372036,
+      'g': 1180591620717411303424},
+     'a: ~\n'
+     'b: true\n'
+     'c: false\n'
+     'd: 0\n'
+     'e: -5\n'
+     'f: 9223372036\n'
+     'g: 1180591620717411303424'),
+    ({'empty_map': {}, 'empty_list': [], 'nested': {'empty_list': [], 'x': {}}},
+     'empty_map: ~\n'
+     'empty_list:\n'
+     '  []\n'
+     'nested:\n'
+     '  empty_list:\n'
+     '    []\n'
+     '  x: ~'),
+    ([1, 'two', None, True],
+     '- 1\n'
+     '- two\n'
+     '- ~\n'
+     '- true'),
+    ([{'a': 1, 'b': {'c': [1, 2]}}, {'d': []}],
+     '- a: 1\n'
+     '  b:\n'
+     '    c:\n'
+     '      - 1\n'
+     '      - 2\n'
+     '- d:\n'
+     '    []'),
+    ([[1, 2], [[3], {'k': 'v'}]],
+     '- - 1\n'
+     '  - 2\n'
+     '- - - 3\n'
+     '  - k: v'),
+    ({'list': [{'x': [{'y': {'z': [None]}}]}]},
+     'list:\n'
+     '  - x:\n'
+     '      - y:\n'
+     '          z:\n'
+     '            - ~'),
+    ({'plain': ['keep_last', '/clock', 'sensor_msgs/msg/JointState', '_x', 'a.b-c/d', 'Key-2',
+                'RIHS01_0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef',
+                'walk.mcap', 'tRue', 'Nulls', 'yess']},
+     'plain:\n'
+     '  - keep_last\n'
+     '  - /clock\n'
+     '  - sensor_msgs/msg/JointState\n'
+     '  - _x\n'
+     '  - a.b-c/d\n'
+     '  - Key-2\n'
+     '  - RIHS01_0123456789abcdef0123456789abcdef0123456789abcdef0123456789a'
+     'bcdef\n'
+     '  - walk.mcap\n'
+     '  - "tRue"\n'
+     '  - Nulls\n'
+     '  - yess'),
+    ({'keywords': ['true', 'False', 'YES', 'no', 'On', 'OFF', 'null', 'NULL', 'Null', 'y', 'Y',
+                   'n', 'N', '~']},
+     'keywords:\n'
+     '  - "true"\n'
+     '  - "False"\n'
+     '  - "YES"\n'
+     '  - "no"\n'
+     '  - "On"\n'
+     '  - "OFF"\n'
+     '  - "null"\n'
+     '  - "NULL"\n'
+     '  - "Null"\n'
+     '  - "y"\n'
+     '  - "Y"\n'
+     '  - "n"\n'
+     '  - "N"\n'
+     '  - "~"'),
+    ({'numbers_as_text': ['123', '-3', '1.5', '.inf', '.nan', '0x1F', '1_000', '2020-01-01',
+                          '12:30', '+1', '0o7']},
+     'numbers_as_text:\n'
+     '  - "123"\n'
+     '  - "-3"\n'
+     '  - "1.5"\n'
+     '  - ".inf"\n'
+     '  - ".nan"\n'
+     '  - "0x1F"\n'
+     '  - "1_000"\n'
+     '  - "2020-01-01"\n'
+     '  - "12:30"\n'
+     '  - "+1"\n'
+     '  - "0o7"'),
+    ({'quoted': ['', ' ', 'a b', 'a: b', 'a:b', '#c', '- x', '[x]', '{x}', '&a', '*a', '!t', '|',
+                 '>', '%', '@', '`', '?', '=', '<<', 'x,y', 'x#y', 'tail ', ' lead']},
+     'quoted:\n'
+     '  - ""\n'
+     '  - " "\n'
+     '  - "a b"\n'
+     '  - "a: b"\n'
+     '  - "a:b"\n'
+     '  - "#c"\n'
+     '  - "- x"\n'
+     '  - "[x]"\n'
+     '  - "{x}"\n'
+     '  - "&a"\n'
+     '  - "*a"\n'
+     '  - "!t"\n'
+     '  - "|"\n'
+     '  - ">"\n'
+     '  - "%"\n'
+     '  - "@"\n'
+     '  - "`"\n'
+     '  - "?"\n'
+     '  - "="\n'
+     '  - "<<"\n'
+     '  - "x,y"\n'
+     '  - "x#y"\n'
+     '  - "tail "\n'
+     '  - " lead"'),
+    ({'escapes': ['say "hi"', 'back\\slash', 'tab\there', 'line\nbreak', 'cr\rx', 'bell\x08x',
+                  'ff\x0cx', "it's", 'a\n\nb']},
+     'escapes:\n'
+     '  - "say \\"hi\\""\n'
+     '  - "back\\\\slash"\n'
+     '  - "tab\\there"\n'
+     '  - "line\\nbreak"\n'
+     '  - "cr\\rx"\n'
+     '  - "bell\\bx"\n'
+     '  - "ff\\fx"\n'
+     '  - "it\'s"\n'
+     '  - "a\\n\\nb"'),
+    ({'unicode': ['é', 'wälk.mcap', '中文', '😀.mcap', 'ünï cödé', '\xa0nbsp']},
+     'unicode:\n'
+     '  - "é"\n'
+     '  - "wälk.mcap"\n'
+     '  - "中文"\n'
+     '  - "😀.mcap"\n'
+     '  - "ünï cödé"\n'
+     '  - "\xa0nbsp"'),
+    ({'control': ['\x00', '\x01x', '\x07', '\x0b', '\x1b[0m', '\x7f', '\x85', '\u2028',
+                  '\ufeff']},
+     'control:\n'
+     '  - "\\u0000"\n'
+     '  - "\\u0001x"\n'
+     '  - "\\u0007"\n'
+     '  - "\\u000b"\n'
+     '  - "\\u001b[0m"\n'
+     '  - "\x7f"\n'
+     '  - "\x85"\n'
+     '  - "\u2028"\n'
+     '  - "\ufeff"'),
+    ({'offered_qos_profiles': '- history: keep_last\n  depth: 10\n  reliability: reliable',
+      'multi': 'a\nb\nc',
+      'trailing': '- x\n'},
+     'offered_qos_profiles: "- history: keep_last\\n  depth: 10\\n  reliabilit'
+     'y: reliable"\n'
+     'multi: "a\\nb\\nc"\n'
+     'trailing: "- x\\n"'),
+    ({'keys with space': 1, 'a:b': 2, 'é': 3, 'Key-2': 4, 'x/y': 5, '_k': 6},
+     'keys with space: 1\n'
+     'a:b: 2\n'
+     'é: 3\n'
+     'Key-2: 4\n'
+     'x/y: 5\n'
+     '_k: 6'),
+    ({'deep': {'er': {'and': {'deeper': {'still': [{'x': 1, 'y': [2, {'z': {}}]}]}}}}},
+     'deep:\n'
+     '  er:\n'
+     '    and:\n'
+     '      deeper:\n'
+     '        still:\n'
+     '          - x: 1\n'
+     '            y:\n'
+     '              - 2\n'
+     '              - z: ~'),
+    ([{'history': 'keep_last',
+       'depth': 10,
+       'deadline': {'sec': 9223372036, 'nsec': 854775807},
+       'avoid_ros_namespace_conventions': False}],
+     '- history: keep_last\n'
+     '  depth: 10\n'
+     '  deadline:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  avoid_ros_namespace_conventions: false'),
+    ({'custom_data': None,
+      'ros_distro': 'jazzy',
+      'compression_format': '',
+      'relative_file_paths': ['run.mcap'],
+      'files': [{'path': 'run.mcap', 'message_count': 3}]},
+     'custom_data: ~\n'
+     'ros_distro: jazzy\n'
+     'compression_format: ""\n'
+     'relative_file_paths:\n'
+     '  - run.mcap\n'
+     'files:\n'
+     '  - path: run.mcap\n'
+     '    message_count: 3'),
+    ({'custom_data': {'recorded_by': 'biped_walker recorder_node',
+                      'scenario': 'period1',
+                      'odd': 'x: y # z',
+                      'empty': ''}},
+     'custom_data:\n'
+     '  recorded_by: "biped_walker recorder_node"\n'
+     '  scenario: period1\n'
+     '  odd: "x: y # z"\n'
+     '  empty: ""'),
+    ([['a']],
+     '- - a'),
+]
+
+# (profiles, qos_profiles_yaml(profiles) as the hand-written emitter wrote it), frozen
+FROZEN_QOS = [
+    ([],
+     '[]'),
+    ([{}],
+     '- history: system_default\n'
+     '  depth: 0\n'
+     '  reliability: system_default\n'
+     '  durability: system_default\n'
+     '  deadline:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  lifespan:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  liveliness: system_default\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  avoid_ros_namespace_conventions: false'),
+    ([{'history': 'keep_last',
+       'depth': 1000,
+       'reliability': 'reliable',
+       'durability': 'volatile',
+       'deadline_ns': None,
+       'lifespan_ns': None,
+       'liveliness': 'automatic',
+       'liveliness_lease_duration_ns': None,
+       'avoid_ros_namespace_conventions': False}],
+     '- history: keep_last\n'
+     '  depth: 1000\n'
+     '  reliability: reliable\n'
+     '  durability: volatile\n'
+     '  deadline:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  lifespan:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  liveliness: automatic\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  avoid_ros_namespace_conventions: false'),
+    ([{'history': 'keep_last',
+       'depth': 10,
+       'reliability': 'reliable',
+       'durability': 'transient_local',
+       'deadline_ns': None,
+       'lifespan_ns': None,
+       'liveliness': 'automatic',
+       'liveliness_lease_duration_ns': None,
+       'avoid_ros_namespace_conventions': False},
+      {'history': 'keep_last',
+       'depth': 1,
+       'reliability': 'best_effort',
+       'durability': 'volatile',
+       'deadline_ns': 1500000000,
+       'lifespan_ns': None,
+       'liveliness': 'automatic',
+       'liveliness_lease_duration_ns': None,
+       'avoid_ros_namespace_conventions': False}],
+     '- history: keep_last\n'
+     '  depth: 10\n'
+     '  reliability: reliable\n'
+     '  durability: transient_local\n'
+     '  deadline:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  lifespan:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  liveliness: automatic\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  avoid_ros_namespace_conventions: false\n'
+     '- history: keep_last\n'
+     '  depth: 1\n'
+     '  reliability: best_effort\n'
+     '  durability: volatile\n'
+     '  deadline:\n'
+     '    sec: 1\n'
+     '    nsec: 500000000\n'
+     '  lifespan:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  liveliness: automatic\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 9223372036\n'
+     '    nsec: 854775807\n'
+     '  avoid_ros_namespace_conventions: false'),
+    ([{'history': 'KEEP_ALL',
+       'reliability': 'Best_Available',
+       'durability': 'best_available',
+       'liveliness': 'manual_by_topic',
+       'lifespan_ns': 0,
+       'deadline_ns': 1,
+       'liveliness_lease_duration_ns': 999999999999,
+       'avoid_ros_namespace_conventions': True}],
+     '- history: keep_all\n'
+     '  depth: 0\n'
+     '  reliability: best_available\n'
+     '  durability: best_available\n'
+     '  deadline:\n'
+     '    sec: 0\n'
+     '    nsec: 1\n'
+     '  lifespan:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  liveliness: manual_by_topic\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 999\n'
+     '    nsec: 999999999\n'
+     '  avoid_ros_namespace_conventions: true'),
+    ([{'history': 'system_default', 'depth': 0},
+      {'history': 'unknown',
+       'depth': 7,
+       'reliability': 'unknown',
+       'durability': 'unknown',
+       'liveliness': 'unknown'}],
+     '- history: system_default\n'
+     '  depth: 0\n'
+     '  reliability: system_default\n'
+     '  durability: system_default\n'
+     '  deadline:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  lifespan:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  liveliness: system_default\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  avoid_ros_namespace_conventions: false\n'
+     '- history: unknown\n'
+     '  depth: 7\n'
+     '  reliability: unknown\n'
+     '  durability: unknown\n'
+     '  deadline:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  lifespan:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  liveliness: unknown\n'
+     '  liveliness_lease_duration:\n'
+     '    sec: 0\n'
+     '    nsec: 0\n'
+     '  avoid_ros_namespace_conventions: false'),
+]
+
+# (bag written, BagWriter.serialized_metadata() as the hand-written emitter wrote it), frozen
+FROZEN_METADATA = [
+    ({'file': 'y.mcap', 'custom_data': None, 'topics': [], 'messages': []},
+     'version: 9\n'
+     'storage_identifier: mcap\n'
+     'duration:\n'
+     '  nanoseconds: 0\n'
+     'starting_time:\n'
+     '  nanoseconds_since_epoch: 0\n'
+     'message_count: 0\n'
+     'topics_with_message_count:\n'
+     '  []\n'
+     'compression_format: ""\n'
+     'compression_mode: ""\n'
+     'relative_file_paths:\n'
+     '  - y.mcap\n'
+     'files:\n'
+     '  - path: y.mcap\n'
+     '    starting_time:\n'
+     '      nanoseconds_since_epoch: 0\n'
+     '    duration:\n'
+     '      nanoseconds: 0\n'
+     '    message_count: 0\n'
+     'custom_data: ~\n'
+     'ros_distro: jazzy'),
+    ({'file': 'run.mcap',
+      'custom_data': {'scenario': 'period1'},
+      'topics': [0, 1, 2],
+      'messages': [(0, 1700000000000000000), (1, 1700000000000001000), (0, 1700000000000000500),
+                   (2, 1700000000000009999)]},
+     'version: 9\n'
+     'storage_identifier: mcap\n'
+     'duration:\n'
+     '  nanoseconds: 9999\n'
+     'starting_time:\n'
+     '  nanoseconds_since_epoch: 1700000000000000000\n'
+     'message_count: 4\n'
+     'topics_with_message_count:\n'
+     '  - topic_metadata:\n'
+     '      name: joint_states\n'
+     '      type: sensor_msgs/msg/JointState\n'
+     '      serialization_format: cdr\n'
+     '      offered_qos_profiles: "- history: keep_last\\n  depth: 1000\\n  re'
+     'liability: reliable\\n  durability: volatile\\n  deadline:\\n    sec: 922'
+     '3372036\\n    nsec: 854775807\\n  lifespan:\\n    sec: 9223372036\\n    ns'
+     'ec: 854775807\\n  liveliness: automatic\\n  liveliness_lease_duration:\\n'
+     '    sec: 9223372036\\n    nsec: 854775807\\n  avoid_ros_namespace_conven'
+     'tions: false"\n'
+     '      type_description_hash: RIHS01_0000000000000000000000000000000000'
+     '000000000000000000000000000000\n'
+     '    message_count: 2\n'
+     '  - topic_metadata:\n'
+     '      name: /clock\n'
+     '      type: rosgraph_msgs/msg/Clock\n'
+     '      serialization_format: cdr\n'
+     '      offered_qos_profiles: "- history: keep_last\\n  depth: 1\\n  relia'
+     'bility: best_effort\\n  durability: volatile\\n  deadline:\\n    sec: 922'
+     '3372036\\n    nsec: 854775807\\n  lifespan:\\n    sec: 9223372036\\n    ns'
+     'ec: 854775807\\n  liveliness: automatic\\n  liveliness_lease_duration:\\n'
+     '    sec: 9223372036\\n    nsec: 854775807\\n  avoid_ros_namespace_conven'
+     'tions: false"\n'
+     '      type_description_hash: RIHS01_0000000000000000000000000000000000'
+     '000000000000000000000000000001\n'
+     '    message_count: 1\n'
+     '  - topic_metadata:\n'
+     '      name: diagnostics\n'
+     '      type: diagnostic_msgs/msg/DiagnosticArray\n'
+     '      serialization_format: cdr\n'
+     '      offered_qos_profiles: "- history: keep_last\\n  depth: 10\\n  reli'
+     'ability: reliable\\n  durability: transient_local\\n  deadline:\\n    sec'
+     ': 9223372036\\n    nsec: 854775807\\n  lifespan:\\n    sec: 9223372036\\n '
+     '   nsec: 854775807\\n  liveliness: automatic\\n  liveliness_lease_durati'
+     'on:\\n    sec: 9223372036\\n    nsec: 854775807\\n  avoid_ros_namespace_c'
+     'onventions: false"\n'
+     '      type_description_hash: RIHS01_0000000000000000000000000000000000'
+     '000000000000000000000000000002\n'
+     '    message_count: 1\n'
+     'compression_format: ""\n'
+     'compression_mode: ""\n'
+     'relative_file_paths:\n'
+     '  - run.mcap\n'
+     'files:\n'
+     '  - path: run.mcap\n'
+     '    starting_time:\n'
+     '      nanoseconds_since_epoch: 1700000000000000000\n'
+     '    duration:\n'
+     '      nanoseconds: 9999\n'
+     '    message_count: 4\n'
+     'custom_data:\n'
+     '  scenario: period1\n'
+     'ros_distro: jazzy'),
+    ({'file': 'wälk 😀 #1.mcap',
+      'custom_data': {'recorded_by': 'biped_walker recorder_node',
+                      'note': 'a: b\nc',
+                      'q': '"x"'},
+      'topics': [1],
+      'messages': [(0, 5)]},
+     'version: 9\n'
+     'storage_identifier: mcap\n'
+     'duration:\n'
+     '  nanoseconds: 0\n'
+     'starting_time:\n'
+     '  nanoseconds_since_epoch: 5\n'
+     'message_count: 1\n'
+     'topics_with_message_count:\n'
+     '  - topic_metadata:\n'
+     '      name: /clock\n'
+     '      type: rosgraph_msgs/msg/Clock\n'
+     '      serialization_format: cdr\n'
+     '      offered_qos_profiles: "- history: keep_last\\n  depth: 1\\n  relia'
+     'bility: best_effort\\n  durability: volatile\\n  deadline:\\n    sec: 922'
+     '3372036\\n    nsec: 854775807\\n  lifespan:\\n    sec: 9223372036\\n    ns'
+     'ec: 854775807\\n  liveliness: automatic\\n  liveliness_lease_duration:\\n'
+     '    sec: 9223372036\\n    nsec: 854775807\\n  avoid_ros_namespace_conven'
+     'tions: false"\n'
+     '      type_description_hash: RIHS01_0000000000000000000000000000000000'
+     '000000000000000000000000000001\n'
+     '    message_count: 1\n'
+     'compression_format: ""\n'
+     'compression_mode: ""\n'
+     'relative_file_paths:\n'
+     '  - "wälk 😀 #1.mcap"\n'
+     'files:\n'
+     '  - path: "wälk 😀 #1.mcap"\n'
+     '    starting_time:\n'
+     '      nanoseconds_since_epoch: 5\n'
+     '    duration:\n'
+     '      nanoseconds: 0\n'
+     '    message_count: 1\n'
+     'custom_data:\n'
+     '  recorded_by: "biped_walker recorder_node"\n'
+     '  note: "a: b\\nc"\n'
+     '  q: "\\"x\\""\n'
+     'ros_distro: jazzy'),
+    ({'file': 'no_messages.mcap', 'custom_data': {}, 'topics': [2, 0], 'messages': []},
+     'version: 9\n'
+     'storage_identifier: mcap\n'
+     'duration:\n'
+     '  nanoseconds: 0\n'
+     'starting_time:\n'
+     '  nanoseconds_since_epoch: 0\n'
+     'message_count: 0\n'
+     'topics_with_message_count:\n'
+     '  - topic_metadata:\n'
+     '      name: diagnostics\n'
+     '      type: diagnostic_msgs/msg/DiagnosticArray\n'
+     '      serialization_format: cdr\n'
+     '      offered_qos_profiles: "- history: keep_last\\n  depth: 10\\n  reli'
+     'ability: reliable\\n  durability: transient_local\\n  deadline:\\n    sec'
+     ': 9223372036\\n    nsec: 854775807\\n  lifespan:\\n    sec: 9223372036\\n '
+     '   nsec: 854775807\\n  liveliness: automatic\\n  liveliness_lease_durati'
+     'on:\\n    sec: 9223372036\\n    nsec: 854775807\\n  avoid_ros_namespace_c'
+     'onventions: false"\n'
+     '      type_description_hash: RIHS01_0000000000000000000000000000000000'
+     '000000000000000000000000000002\n'
+     '    message_count: 0\n'
+     '  - topic_metadata:\n'
+     '      name: joint_states\n'
+     '      type: sensor_msgs/msg/JointState\n'
+     '      serialization_format: cdr\n'
+     '      offered_qos_profiles: "- history: keep_last\\n  depth: 1000\\n  re'
+     'liability: reliable\\n  durability: volatile\\n  deadline:\\n    sec: 922'
+     '3372036\\n    nsec: 854775807\\n  lifespan:\\n    sec: 9223372036\\n    ns'
+     'ec: 854775807\\n  liveliness: automatic\\n  liveliness_lease_duration:\\n'
+     '    sec: 9223372036\\n    nsec: 854775807\\n  avoid_ros_namespace_conven'
+     'tions: false"\n'
+     '      type_description_hash: RIHS01_0000000000000000000000000000000000'
+     '000000000000000000000000000000\n'
+     '    message_count: 0\n'
+     'compression_format: ""\n'
+     'compression_mode: ""\n'
+     'relative_file_paths:\n'
+     '  - no_messages.mcap\n'
+     'files:\n'
+     '  - path: no_messages.mcap\n'
+     '    starting_time:\n'
+     '      nanoseconds_since_epoch: 0\n'
+     '    duration:\n'
+     '      nanoseconds: 0\n'
+     '    message_count: 0\n'
+     'custom_data: ~\n'
+     'ros_distro: jazzy'),
+]
+
+
+
+@pytest.mark.parametrize("tree,want", FROZEN_TREES, ids=[f"tree{i}" for i in range(len(FROZEN_TREES))])
+def test_rosbag2_yaml_equals_the_hand_emitters_frozen_output(tree, want):
+    assert rosbag2_yaml(tree) == want, f"PyYAML output differs for {tree!r}"
+
+
+@pytest.mark.parametrize("profiles,want", FROZEN_QOS, ids=[f"qos{i}" for i in range(len(FROZEN_QOS))])
+def test_qos_profiles_yaml_equals_the_frozen_output(profiles, want):
+    assert qos_profiles_yaml(profiles) == want, f"offered_qos_profiles differs for {profiles!r}"
+
+
+_FROZEN_TOPICS = [("joint_states", "sensor_msgs/msg/JointState", [QOS_RELIABLE]),
+                  ("/clock", "rosgraph_msgs/msg/Clock", [QOS_CLOCK]),
+                  ("diagnostics", "diagnostic_msgs/msg/DiagnosticArray", [QOS_DIAG])]
+
+
+@pytest.mark.parametrize("case,want", FROZEN_METADATA,
+                         ids=[c["file"] for c, _ in FROZEN_METADATA])
+def test_serialized_metadata_equals_the_frozen_output(tmp_path, case, want):
+    w = BagWriter(str(tmp_path / case["file"]), custom_data=case["custom_data"])
+    ids = [w.add_topic(_FROZEN_TOPICS[i][0], _FROZEN_TOPICS[i][1],
+                       offered_qos_profiles=qos_profiles_yaml(_FROZEN_TOPICS[i][2]),
+                       type_hash=f"RIHS01_{i:064x}") for i in case["topics"]]
+    for j, t in case["messages"]:
+        w.write(ids[j], b"\x00\x01\x00\x00", t, t)
+    got = w.serialized_metadata()
+    w.close()
+    assert got == want, "serialized_metadata differs from the hand-written emitter's"
+    assert open_bag(str(tmp_path / case["file"])).metadata["rosbag2"]["serialized_metadata"] \
+        == want, "the record written at close is that text"
+
+
+REFERENCE_BAGS = sorted(f for f in os.listdir(os.path.join(ROOT, "bags")) if f.endswith(".mcap"))
+
+
+def _qos_input(p: dict) -> dict:
+    """A profile of a bag's offered_qos_profiles back as the input of qos_profiles_yaml."""
+    def ns(d):
+        sec_nsec = (d["sec"], d["nsec"])
+        return None if sec_nsec == RMW_DURATION_INFINITE else d["sec"] * 1_000_000_000 + d["nsec"]
+    return dict(history=p["history"], depth=p["depth"], reliability=p["reliability"],
+                durability=p["durability"], deadline_ns=ns(p["deadline"]),
+                lifespan_ns=ns(p["lifespan"]), liveliness=p["liveliness"],
+                liveliness_lease_duration_ns=ns(p["liveliness_lease_duration"]),
+                avoid_ros_namespace_conventions=p["avoid_ros_namespace_conventions"])
+
+
+@pytest.mark.parametrize("name", REFERENCE_BAGS)
+def test_reference_bags_hold_what_we_write_for_the_same_input(tmp_path, name):
+    """The QoS strings and the rosbag2 record of bags/ (written by the hand emitter) are
+    what the PyYAML writer writes today for the same topics, counts, times and file name."""
+    bag = open_bag(os.path.join(ROOT, "bags", name))
+    for topic, t in bag.topics.items():
+        profiles = [_qos_input(p) for p in yaml.safe_load(t.qos)]
+        assert qos_profiles_yaml(profiles) == t.qos, f"{name} {topic}: offered_qos_profiles"
+    text = bag.metadata["rosbag2"]["serialized_metadata"]
+    info = yaml.safe_load(text)
+    assert rosbag2_yaml(info) == text, f"{name}: the record's YAML tree is not re-dumped as is"
+    w = BagWriter(str(tmp_path / info["relative_file_paths"][0]), custom_data=info["custom_data"])
+    order = []
+    for entry in info["topics_with_message_count"]:
+        tm = entry["topic_metadata"]
+        cid = w.add_topic(tm["name"], tm["type"], offered_qos_profiles=tm["offered_qos_profiles"],
+                          type_hash=tm["type_description_hash"])
+        order += [cid] * entry["message_count"]
+    start = info["starting_time"]["nanoseconds_since_epoch"]
+    for i, cid in enumerate(order):
+        t = start + info["duration"]["nanoseconds"] if i == len(order) - 1 else start
+        w.write(cid, b"\x00\x01\x00\x00", t, t)
+    assert w.serialized_metadata() == text, f"{name}: serialized_metadata for the same input"
+    w.close()
 
 
 def test_rosbag2_metadata_record(sample):

@@ -114,7 +114,9 @@ def test_reference_bag_matches_readme(row):
     ("paper_law_linear.mcap", "fell", 13, 13),
 ])
 def test_reference_bag_outcomes(name, state, fall_step, steps):
-    """Decoded two ways (figures' rclpy decoder, analysis' own CDR parser): the same walk."""
+    """Read two ways (figures' time-ordered joint states, analysis' step assembly of
+    biped_sim.bag.walk): the same walk. That our CDR decoding equals an independent decoder's
+    (rosbags) on every message is tests/unit/test_bag_crosscheck.py."""
     from biped_sim.app.analysis import analyze
     w = read_walk(str(BAGS / name))
     assert (w.state, w.fall_step, w.steps_walked) == (state, fall_step, steps), (

@@ -1,13 +1,31 @@
 """``biped-walk analyze BAG``: the stride map of a recorded run, rebuilt from the bag (text, JSON, plots)."""
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
-from typing import Optional
 
-from biped_sim.app.analysis import Analysis, AnalysisError, analyze
+from biped_sim.app.analysis import Analysis, analyze
+from biped_sim.app.cli.common import EXAMPLES
 from biped_sim.bag.format import BagError
+
+NAME = "analyze"
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Register ``biped-walk analyze BAG [--json] [--plots DIR]`` on the subparsers ``sub``."""
+    p = sub.add_parser(NAME, help="the stride map of a recorded run, rebuilt from the bag",
+                       description="rebuild x_k, y_k, tau_k, u_k, p_k of every step from the raw "
+                                   "topics of a bag, estimate the fixed point and multiplier, "
+                                   "detect the period, compare with the theory (14), (18), (22)",
+                       epilog=EXAMPLES[NAME],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="the .mcap file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--plots", metavar="DIR", default=None,
+                   help="write x_series.png, return_map.png, cobweb.png into DIR")
+    return p
 
 
 def _g(v, fmt: str = ".10g") -> str:
@@ -82,11 +100,12 @@ def format_report(a: Analysis) -> str:
     return "\n".join(L)
 
 
-def cmd_analyze(path: str, as_json: bool, plots: Optional[str]) -> int:
+def main(args: argparse.Namespace) -> int:
     """``biped-walk analyze``: a bad bag is one line on stderr and exit code 2."""
+    path, as_json, plots = args.bag, args.json, args.plots
     try:
         a = analyze(path)
-    except (BagError, AnalysisError) as exc:
+    except BagError as exc:
         sys.stderr.write(f"biped-walk analyze: error: {exc}\n")
         return 2
     files = []
