@@ -19,22 +19,22 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from biped_controller import laws
 from biped_sim.bag import contract
-from biped_sim.ros import node_support
 from biped_sim.model.hybrid import StepInfeasible
 from biped_sim.model.units import Units
+from biped_sim.ros import node_support
 
-from rclpy.node import Node  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
-from geometry_msgs.msg import Vector3Stamped  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from . import laws  # noqa: E402
-
-#: Table fields the controller owns: the laws' gains and the model it holds for them.
-FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
-          "hip_mass", "foot_mass", "leg_length", "gravity", "integrator_step")
-WALKER_FIELDS = tuple(f for f in FIELDS if f != "integrator_step")
+#: Every table field the controller declares as a ROS parameter: the laws' gains and the model
+#: it holds for them (``contract.CONTROLLER_FIELDS``), and the integrator step of that model.
+FIELDS = contract.CONTROLLER_FIELDS + ("integrator_step",)
 
 
 class ControllerNode(Node):
@@ -58,7 +58,6 @@ class ControllerNode(Node):
         self.wait_for = [n for n in (self.declare_parameter("wait_for", [""]).value or []) if n]
         self.joint_sub = self.strike_sub = None
         if self.wait_for:
-            from rclpy.clock import Clock as RosClock, ClockType
             self._ready_timer = self.create_timer(0.01, self._listen_when_ready,
                                                   clock=RosClock(clock_type=ClockType.STEADY_TIME))
         else:
@@ -92,7 +91,7 @@ class ControllerNode(Node):
             self._listen()
 
     def _configure(self, values: dict[str, Any]) -> None:
-        self.params = node_support.table_values({k: values[k] for k in WALKER_FIELDS})
+        self.params = node_support.table_values({k: values[k] for k in contract.CONTROLLER_FIELDS})
         self.step = float(values["integrator_step"])
         self.units = Units.of(self.params)
         law = laws.torque_law(self.params.torque_law)
@@ -170,7 +169,7 @@ class ControllerNode(Node):
         self.diag_pub.publish(arr)
 
     def flush(self, timeout: float = 5.0) -> bool:
-        from rclpy.duration import Duration
+        """Wait until every subscriber acknowledged what was published."""
         return all(bool(p.wait_for_all_acked(Duration(seconds=timeout)))
                    for p in (self.torque_pub, self.impulse_pub, self.diag_pub))
 

@@ -101,8 +101,8 @@ def exact_torque(start: np.ndarray, params: WalkerParams, *,
         u = 0.0
     s = np.asarray(start, dtype=float)
     for _ in range(max_iter):
-        status, tau, y = integrator.swing_to_strike(pid, s, u, beta, step=step, t_max=t_max,
-                                                    sensitivity=True)
+        status, tau, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max,
+                                                       sensitivity=True)
         if status != integrator.STRIKE:
             raise StepInfeasible(f"no heel strike to aim at: {integrator.STATUS_TEXT[status]} "
                                  f"(t={tau:.6g})")

@@ -16,15 +16,6 @@ import yaml
 PACKAGE = "biped_walker"
 
 
-def setup_environment() -> None:
-    """Defaults the stack relies on: DDS on loopback, the wheels' share/ on the ament index.
-
-    A user may still choose ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` explicitly.
-    """
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-
-
 def config_dir() -> Path:
     """``msg_configs/``: beside the package in a source tree, else ``share/biped_walker``."""
     here = Path(__file__).resolve().parents[2] / "msg_configs"

@@ -69,11 +69,14 @@ class Swing:
                 f"theta_dot={thd:.6g})")
 
 
-def swing(params: WalkerParams, start: np.ndarray, u: float, *,
-          step: float = integrator.DEFAULT_STEP, t_max: float = integrator.DEFAULT_T_MAX,
-          plant: Optional[str] = None) -> Swing:
-    """Integrate the swing phase of ``plant`` (default ``params.plant``) to heel strike."""
-    status, tau, y = integrator.strike(
+def swing_phase(params: WalkerParams, start: np.ndarray, u: float, *,
+                step: float = integrator.DEFAULT_STEP, t_max: float = integrator.DEFAULT_T_MAX,
+                plant: Optional[str] = None) -> Swing:
+    """Integrate the swing phase of ``plant`` (default ``params.plant``) to heel strike.
+
+    :func:`biped_sim.model.integrator.integrate_to_guard` with the result typed.
+    """
+    status, tau, y = integrator.integrate_to_guard(
         plant_id(plant or params.plant), np.asarray(start, dtype=float), u, params.strike_angle,
         step=step, t_max=t_max)
     return Swing(int(status), float(tau), np.asarray(y[:4]))
@@ -163,7 +166,7 @@ def walk(params: WalkerParams, torque_law: TorqueLaw, impulse_law: ImpulseLaw, n
         if not math.isfinite(u):
             reason = f"torque law {params.torque_law} gave a non-finite torque u={u!r}"
             break
-        status, tau, y = integrator.strike(pid, s, u, beta, step=step, t_max=t_max)
+        status, tau, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max)
         if status != integrator.STRIKE:
             reason = Swing(int(status), float(tau), np.asarray(y[:4])).reason()
             break

@@ -13,7 +13,7 @@ torque law uses for Newton's method on u. RK methods commute with linearisation,
 so these are the exact derivatives of the discrete map, and Newton converges
 quadratically on it.
 
-Status codes returned by :func:`swing_to_strike` (see ``STATUS_TEXT``).
+Status codes returned by :func:`integrate_to_guard` (see ``STATUS_TEXT``).
 """
 from __future__ import annotations
 
@@ -105,7 +105,7 @@ def _finite(y, n):
 
 
 @njit(cache=True)
-def _swing_to_strike(plant, y0, u, beta, h, t_max, nsens, A, B):
+def _integrate_to_guard(plant, y0, u, beta, h, t_max, nsens, A, B):
     n = 4 + nsens
     K = np.empty((B.shape[0], n))
     ytmp = np.empty(n)
@@ -179,10 +179,15 @@ def _sample(plant, y0, u, times, h, A, B, out):
             out[i, j] = y[j]
 
 
-def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
-                    step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX,
-                    sensitivity: bool = False) -> tuple[int, float, np.ndarray]:
+def integrate_to_guard(plant: int, state: np.ndarray, u: float, beta: float, *,
+                       step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX,
+                       sensitivity: bool = False, closed_form: bool = True
+                       ) -> tuple[int, float, np.ndarray]:
     """Integrate one swing phase from ``state`` until heel strike ``2 theta + beta = 0``.
+
+    The linear plant (7) takes the closed form (10)-(11) unless ``closed_form`` is False or
+    ``sensitivity`` is asked for; every other case runs the compiled DOP853 kernel (the two
+    agree, see tests/unit/test_integrator.py).
 
     Parameters
     ----------
@@ -194,8 +199,13 @@ def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
         Constant hip torque of the step.
     beta : float
         Strike angle; the guard is ``2 theta + beta = 0`` (theta falling).
+    step, t_max : float
+        Fixed step of the kernel and bound on the step's duration, normalised time.
     sensitivity : bool
-        Also return ``(d gamma/d u, d gamma_dot/d u)`` at the end, as entries 4 and 5.
+        Also return ``(d gamma/d u, d gamma_dot/d u)`` at the end, as entries 4 and 5
+        (always the kernel).
+    closed_form : bool
+        Use the closed form on the linear plant (default); False forces the kernel.
 
     Returns
     -------
@@ -206,14 +216,16 @@ def swing_to_strike(plant: int, state: np.ndarray, u: float, beta: float, *,
     state : ndarray, shape (4,) or (6,)
         Pre-impact state at the strike (or the last state reached).
     """
+    if plant == 0 and closed_form and not sensitivity:
+        return _linear_to_guard(state, float(u), float(beta), float(t_max))
     nsens = 2 if sensitivity else 0
     y0 = np.zeros(4 + nsens)
     y0[:4] = state
-    return _swing_to_strike(plant, y0, float(u), float(beta), float(step), float(t_max), nsens,
-                            _A, _B)
+    return _integrate_to_guard(plant, y0, float(u), float(beta), float(step), float(t_max), nsens,
+                               _A, _B)
 
 
-def _linear_strike(state: np.ndarray, u: float, beta: float, t_max: float):
+def _linear_to_guard(state: np.ndarray, u: float, beta: float, t_max: float):
     """Closed-form swing phase of the linear plant (10)-(11), general start state."""
     from biped_sim.model.plants import linear_state, linear_strike_time
     th0, thd0 = float(state[0]), float(state[1])
@@ -233,18 +245,6 @@ def _linear_strike(state: np.ndarray, u: float, beta: float, t_max: float):
     out = np.array(linear_state(state, u, tau))
     out[0] = -0.5 * beta            # on the guard by construction of tau
     return STRIKE, tau, out
-
-
-def strike(plant: int, state: np.ndarray, u: float, beta: float, *,
-           step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX) -> tuple[int, float, np.ndarray]:
-    """Swing to heel strike: the closed form (10)-(11) on the linear plant, the kernel otherwise.
-
-    Same contract as :func:`swing_to_strike` (without sensitivities); the closed form is
-    tested against the integrator in tests/unit/test_integrator.py.
-    """
-    if plant == 0:
-        return _linear_strike(state, float(u), float(beta), float(t_max))
-    return swing_to_strike(plant, state, u, beta, step=step, t_max=t_max)
 
 
 def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,

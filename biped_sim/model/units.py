@@ -69,3 +69,9 @@ class Units:
 def split_ns(ns: int) -> tuple[int, int]:
     """Integer nanoseconds -> ``(sec, nanosec)`` of ``builtin_interfaces/Time``."""
     return ns // NS_PER_S, ns % NS_PER_S
+
+
+def join_ns(sec: int, nanosec: int) -> int:
+    """``(sec, nanosec)`` of ``builtin_interfaces/Time`` -> integer nanoseconds (inverse of
+    :func:`split_ns`)."""
+    return int(sec) * NS_PER_S + int(nanosec)

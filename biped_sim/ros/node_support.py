@@ -1,29 +1,28 @@
 """What the nodes share: QoS from the contract, parameters from the table, the node main loop.
 
 This is the only ROS-facing helper module; the maths modules never import it (nor rclpy).
+Importing it changes no environment variable: :func:`init_context` sets the process defaults
+(:func:`biped_sim.ros.environment.setup_environment`) just before ``rclpy.init``.
 """
 from __future__ import annotations
 
 import importlib
-import math
 import os
 import signal
 import sys
+import time
 from typing import Any, Callable, Iterable, Optional, Sequence
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from biped_sim.bag import contract
 from biped_sim.model.params import WalkerParams, check_value, coerce, range_text, spec
-
-contract.setup_environment()      # before rclpy is imported: loopback DDS, the wheels' share/
-
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,  # noqa: E402
-                                ParameterType, SetParametersResult)
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
-                       ReliabilityPolicy)
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-
-from biped_sim.model.units import NS_PER_S
+from biped_sim.model.units import join_ns, split_ns
+from biped_sim.ros.environment import setup_environment
 
 
 class ParamError(Exception):
@@ -69,12 +68,14 @@ def msg_class(type_name: str):
 
 
 def set_stamp(stamp, ns: int) -> None:
-    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place."""
-    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
+    """Write integer nanoseconds into a ``builtin_interfaces/Time`` in place
+    (:func:`biped_sim.model.units.split_ns`)."""
+    stamp.sec, stamp.nanosec = split_ns(int(ns))
 
 
 def stamp_ns(stamp) -> int:
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+    """A ``builtin_interfaces/Time`` as integer nanoseconds (:func:`biped_sim.model.units.join_ns`)."""
+    return join_ns(stamp.sec, stamp.nanosec)
 
 
 # -- parameters from the table -----------------------------------------------------------
@@ -177,7 +178,12 @@ class StopFlag:
 
 
 def init_context(args: Optional[Sequence[str]] = None, domain_id: Optional[int] = None):
-    """A private rclpy Context (own domain id); rclpy's signal handlers are left out."""
+    """A private rclpy Context (own domain id); rclpy's signal handlers are left out.
+
+    The process environment defaults (loopback DDS, the ament index) are set first, see
+    :func:`biped_sim.ros.environment.setup_environment`.
+    """
+    setup_environment()
     ctx = rclpy.Context()
     kw: dict[str, Any] = {}
     if domain_id is not None:
@@ -185,6 +191,12 @@ def init_context(args: Optional[Sequence[str]] = None, domain_id: Optional[int] 
     rclpy.init(args=list(args) if args is not None else None, context=ctx,
                signal_handler_options=SignalHandlerOptions.NO, **kw)
     return ctx
+
+
+def domain_from_env() -> Optional[int]:
+    """``ROS_DOMAIN_ID`` of the environment as a number (None when unset or not a number)."""
+    domain = os.environ.get("ROS_DOMAIN_ID")
+    return int(domain) if domain and domain.isdigit() else None
 
 
 def make_executor(ctx):
@@ -204,7 +216,6 @@ def spin_until(executor, done: Callable[[], bool], stop: Optional[StopFlag] = No
                timeout: Optional[float] = None, poll: float = 0.05,
                tick: Optional[Callable[[], None]] = None) -> bool:
     """Spin until ``done()`` (True), a stop signal or ``timeout`` wall seconds (False)."""
-    import time
     t_end = None if timeout is None else time.monotonic() + timeout
     while not done():
         if stop:
@@ -231,8 +242,7 @@ def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], pro
                          "`ros2 param describe` or msg_configs/*.yaml\n")
         return 0
     stop = StopFlag().install()
-    domain = os.environ.get("ROS_DOMAIN_ID")
-    ctx = init_context(argv, int(domain) if domain and domain.isdigit() else None)
+    ctx = init_context(argv, domain_from_env())
     node = None
     code = 0
     try:

@@ -19,19 +19,23 @@ SIGINT/SIGTERM (through :meth:`close`), an exception (the entrypoint's ``finally
 """
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 from typing import Any, Optional
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray
+
 from biped_sim.bag import contract
-from biped_sim.ros import node_support
-from biped_sim.bag.writer import BagWriter
+from biped_sim.bag.format import BagError
 from biped_sim.bag.qos import qos_profiles_yaml
-
-from rclpy.node import Node  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
-
+from biped_sim.bag.writer import BagWriter, check_bag_path
+from biped_sim.model.params_file import read_params_file, split_values
+from biped_sim.ros import node_support
 
 
 def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by drain()
@@ -215,9 +219,6 @@ def main(args=None) -> int:
     disappears, or SIGINT/SIGTERM), then finalizes the bag. ``--params-file`` (the one given
     to the nodes) is stored as the bag's ``biped_walker/parameters`` record.
     """
-    import argparse
-    import os
-    import sys
     argv = list(sys.argv if args is None else args)
     ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
     ours = argv[1:len(argv) - len(ros_args)]
@@ -226,9 +227,6 @@ def main(args=None) -> int:
     parser.add_argument("--params-file", help="the nodes' ros__parameters file, stored in the bag")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
     opts = parser.parse_args(ours)
-    from biped_sim.bag.format import BagError
-    from biped_sim.bag.writer import check_bag_path
-    from biped_sim.model.params_file import read_params_file, split_values
     try:
         path = check_bag_path(opts.bag)
         parameters = None
@@ -239,8 +237,7 @@ def main(args=None) -> int:
         sys.stderr.write(f"biped-record: error: {exc}\n")
         return 2
     stop = node_support.StopFlag().install()
-    domain = os.environ.get("ROS_DOMAIN_ID")
-    ctx = node_support.init_context(["biped-record"] + ros_args, int(domain) if domain and domain.isdigit() else None)
+    ctx = node_support.init_context(["biped-record"] + ros_args, node_support.domain_from_env())
     node = None
     try:
         try:
@@ -259,7 +256,6 @@ def main(args=None) -> int:
         if node is not None:
             node.close()
             node.destroy_node()
-        import rclpy
         rclpy.try_shutdown(context=ctx)
 
 

@@ -16,7 +16,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from biped_sim.model import integrator
-from biped_sim.model.hybrid import StepInfeasible, impact, swing
+from biped_sim.model.hybrid import StepInfeasible, impact, swing_phase
 from biped_sim.model.params import WalkerParams
 from biped_sim.theory.closed_form import fixed_points
 
@@ -30,7 +30,7 @@ def return_map(state: np.ndarray, params: WalkerParams, torque_law: TorqueLaw,
     u = float(torque_law(state, params))
     if not math.isfinite(u):
         raise StepInfeasible(f"non-finite torque u={u!r}")
-    sw = swing(params, state, u, step=step)
+    sw = swing_phase(params, state, u, step=step)
     if not sw.ok:
         raise StepInfeasible(sw.reason())
     return impact(sw.strike, float(impulse_law(float(sw.strike[1]), params)), params)

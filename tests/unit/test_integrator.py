@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from biped_sim.model import integrator
-from biped_sim.model.hybrid import initial_state, swing
+from biped_sim.model.hybrid import initial_state, swing_phase
 from biped_sim.model.params import PLANTS, WalkerParams
 from biped_sim.model.plants import plant_id, rhs, stance_energy
 from biped_sim.theory.closed_form import fixed_points, step_time
@@ -29,7 +29,8 @@ def closed_form(s0, u, t):
 @pytest.mark.parametrize("x0,u", [(X01, 0.0120612), (-0.25, 0.05), (-0.3, -0.1)])
 def test_linear_plant_matches_closed_form_10(x0, u):
     s0 = initial_state(P, x0)
-    status, tau, strike = integrator.swing_to_strike(0, s0, u, BETA)   # the DOP853 kernel
+    # the DOP853 kernel, not the closed form
+    status, tau, strike = integrator.integrate_to_guard(0, s0, u, BETA, closed_form=False)
     assert status == integrator.STRIKE
     assert abs(tau - step_time(x0, BETA)) < 1e-11, "strike time vs (11)"
     err = np.max(np.abs(strike - closed_form(s0, u, step_time(x0, BETA))))
@@ -42,14 +43,14 @@ def test_linear_plant_matches_closed_form_10(x0, u):
 
 @pytest.mark.parametrize("plant", PLANTS)
 def test_guard_located_to_1e_14(plant):
-    sw = swing(P.replace(plant=plant), initial_state(P, X01), 0.01)
+    sw = swing_phase(P.replace(plant=plant), initial_state(P, X01), 0.01)
     assert sw.ok and abs(2 * sw.strike[0] + BETA) <= 1e-14
 
 
 @pytest.mark.parametrize("plant", PLANTS)
 def test_stance_energy_conserved_in_swing(plant):
     s0 = initial_state(P, -0.23)
-    sw = swing(P.replace(plant=plant), s0, 0.02)
+    sw = swing_phase(P.replace(plant=plant), s0, 0.02)
     e0 = stance_energy(plant, s0[0], s0[1])
     e1 = stance_energy(plant, sw.strike[0], sw.strike[1])
     assert abs(e1 - e0) < 1e-12, f"{plant}: energy drift {e1 - e0:.2e}"
@@ -67,7 +68,7 @@ def test_nonlinear_plants_match_scipy_to_1e_10(plant):
     guard.terminal, guard.direction = True, -1
     ref = solve_ivp(lambda t, s, u: rhs(plant, s, u), (0, 20), s0, method="DOP853", args=(u,),
                     events=guard, rtol=1e-13, atol=1e-14)
-    sw = swing(P.replace(plant=plant), s0, u)
+    sw = swing_phase(P.replace(plant=plant), s0, u)
     assert abs(sw.tau - ref.t_events[0][0]) < 1e-10
     assert np.max(np.abs(sw.strike - ref.y_events[0][0])) < 1e-10
 
@@ -85,28 +86,28 @@ def test_compiled_rhs_equals_reference_rhs(plant):
 
 def test_falls_are_reported_not_hidden():
     s = initial_state(P, -0.19)                # |x| < beta/2: cannot pass midstance
-    sw = swing(P, s, 0.0)
+    sw = swing_phase(P, s, 0.0)
     assert sw.status == integrator.FELL_BACK and sw.strike[0] > 0
-    sw = swing(P, initial_state(P, 0.1), 0.0)  # moving backwards
+    sw = swing_phase(P, initial_state(P, 0.1), 0.0)  # moving backwards
     assert sw.status == integrator.FELL_BACK
-    sw = swing(P, np.array([-0.3, -0.3, 0, 0]), 0.0)
+    sw = swing_phase(P, np.array([-0.3, -0.3, 0, 0]), 0.0)
     assert sw.status == integrator.START_PAST_GUARD
-    sw = swing(P, initial_state(P, X01), math.nan)
+    sw = swing_phase(P, initial_state(P, X01), math.nan)
     assert sw.status == integrator.NOT_FINITE
-    sw = swing(P, initial_state(P, -0.2000001), 0.0, t_max=5.0)  # barely over: very long step
+    sw = swing_phase(P, initial_state(P, -0.2000001), 0.0, t_max=5.0)  # barely over: very long step
     assert sw.status == integrator.TIMEOUT
 
 
 def test_linear_closed_form_swing_equals_the_integrator():
-    """hybrid.swing uses the closed form (10)-(11) on the linear plant: same results as DOP853."""
+    """hybrid.swing_phase uses the closed form (10)-(11) on the linear plant: same results as DOP853."""
     rng = np.random.default_rng(7)
     seen = set()
     for _ in range(300):
         s0 = np.array([rng.uniform(-0.3, 0.4), rng.uniform(-0.6, 0.2), rng.uniform(-0.4, 0.4),
                        rng.uniform(-0.6, 0.6)])
         u = rng.uniform(-0.2, 0.2)
-        a = integrator.strike(0, s0, u, BETA, t_max=40.0)
-        b = integrator.swing_to_strike(0, s0, u, BETA, t_max=40.0)
+        a = integrator.integrate_to_guard(0, s0, u, BETA, t_max=40.0)
+        b = integrator.integrate_to_guard(0, s0, u, BETA, t_max=40.0, closed_form=False)
         assert a[0] == b[0] or {a[0], b[0]} == {integrator.TIMEOUT, integrator.FELL_BACK}, (s0, a, b)
         seen.add(a[0])
         if a[0] == integrator.STRIKE and a[1] < 15:

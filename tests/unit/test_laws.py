@@ -6,7 +6,7 @@ import pytest
 
 from biped_controller.laws import (exact_torque, impulse, measured_torque, paper_torque,
                                    torque_law)
-from biped_sim.model.hybrid import StepInfeasible, impact, initial_state, swing
+from biped_sim.model.hybrid import StepInfeasible, impact, initial_state, swing_phase
 from biped_sim.model.params import PLANTS, WalkerParams
 from biped_sim.theory.closed_form import fixed_points, theory
 
@@ -29,7 +29,7 @@ def test_paper_torque_at_fixed_point_is_u01():
 def test_measured_equals_exact_on_linear_plant_off_nominal():
     s = np.array([0.21, -0.23, -0.19, -0.2])
     assert measured_torque(s, P) == exact_torque(s, P)
-    sw = swing(P, s, measured_torque(s, P))
+    sw = swing_phase(P, s, measured_torque(s, P))
     assert abs(sw.strike[2] - BETA / 2) < 1e-12, "measured law puts the swing leg at +beta/2"
 
 
@@ -38,14 +38,14 @@ def test_exact_law_places_swing_leg_at_strike(plant):
     q = P.replace(plant=plant, torque_law="exact")
     for s in (initial_state(P, -0.21), np.array([0.205, -0.22, -0.2, -0.21])):
         u = exact_torque(s, q)
-        sw = swing(q, s, u)
+        sw = swing_phase(q, s, u)
         assert sw.ok and abs(sw.strike[2] - BETA / 2) < 1e-12, (plant, sw.strike)
 
 
 @pytest.mark.parametrize("plant", ["cubic", "nonlinear"])
 def test_paper_law_misses_on_nonlinear_plants(plant):
     s = initial_state(P, fixed_points(P)[0])
-    sw = swing(P.replace(plant=plant), s, paper_torque(s, P))
+    sw = swing_phase(P.replace(plant=plant), s, paper_torque(s, P))
     assert abs(sw.strike[2] - BETA / 2) > 1e-3, "(12) assumes the linear swing leg (10)"
 
 
