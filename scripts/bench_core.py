@@ -6,7 +6,7 @@ taken from the period-1 fixed point ``(beta/2, x01, -beta/2, cos(beta) x01)`` (p
 beta = 0.4, a = 117, c = -5.5), measured side by side in one run:
 
 - ours:      the law of :mod:`biped_controller.laws` + the compiled DOP853 kernel
-             :func:`biped_sim.model.integrator.strike` (closed form (10) on the linear plant, the compiled DOP853 kernel otherwise) + impulse (6) + impact map (5);
+             :func:`biped_sim.model.integrator.integrate_to_guard` (closed form (10) on the linear plant, the compiled DOP853 kernel otherwise) + impulse (6) + impact map (5);
 - baseline:  the same law formula (paper, measured) or ``scipy.optimize.brentq`` on u (exact)
              around ``scipy.integrate.solve_ivp(method="DOP853")`` with ``biped_sim.model.plants.rhs``
              and a terminal event on ``2 theta + beta = 0``; rtol = atol and the brentq xtol
@@ -75,7 +75,7 @@ T_MAX = integrator.DEFAULT_T_MAX
 def our_step(law: Callable, params: WalkerParams, pid: int, beta: float, s: np.ndarray):
     """What one iteration of :func:`biped_sim.model.hybrid.walk` does (less its bookkeeping)."""
     u = float(law(s, params))
-    status, tau, y = integrator.strike(pid, s, u, beta)
+    status, tau, y = integrator.integrate_to_guard(pid, s, u, beta)
     p = laws.impulse(float(y[1]), params)
     return u, status, tau, y[:4], hybrid.impact(y[:4], p, params)
 
@@ -211,11 +211,11 @@ def cold_compile() -> dict:
         "from biped_sim.model import integrator\n"
         "t1 = time.perf_counter()\n"
         "s = np.array([0.2, -0.2083247156166392, -0.2, -0.19187977])\n"
-        "integrator.swing_to_strike(0, s, 0.012, 0.4)\n"
+        "integrator.integrate_to_guard(0, s, 0.012, 0.4, closed_form=False)\n"
         "t2 = time.perf_counter()\n"
-        "integrator.swing_to_strike(2, s, 0.012, 0.4, sensitivity=True)\n"
+        "integrator.integrate_to_guard(2, s, 0.012, 0.4, sensitivity=True)\n"
         "t3 = time.perf_counter()\n"
-        "st = integrator._swing_to_strike.stats\n"
+        "st = integrator._integrate_to_guard.stats\n"
         "print(json.dumps(dict(import_s=t1 - t0, first_call_s=t2 - t1, second_call_s=t3 - t2,\n"
         "                      cache_hits=sum(st.cache_hits.values()),\n"
         "                      cache_misses=sum(st.cache_misses.values()))))\n")
@@ -233,7 +233,7 @@ def cold_compile() -> dict:
 
 
 # --------------------------------------------------------------------------- main
-def main(argv=None) -> int:
+def _parse_args(argv) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
         epilog="example:\n  .venv/bin/python scripts/bench_core.py --repeats 3 --json /tmp/bench.json",
@@ -251,39 +251,33 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.repeats < 1 or args.min_time <= 0.0 or args.walk_steps < 0:
         ap.error("--repeats >= 1, --min-time > 0 and --walk-steps >= 0 are needed")
+    return args
 
-    t_run0 = time.perf_counter()
-    base_params = WalkerParams()
-    beta = base_params.strike_angle
-    x01 = closed_form.fixed_points(base_params)[0]
-    s0 = hybrid.initial_state(base_params, x01)
-    print(f"bench_core: one step from the period-1 fixed point x01 = {x01!r} "
-          f"(beta={beta}, a={base_params.impulse_gain_a}, c={base_params.impulse_offset_c})")
-    print(f"start state (theta, theta_dot, gamma, gamma_dot) = {s0.tolist()}")
-    print(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
-          f"numba {__import__('numba').__version__}, {os.cpu_count()} cpu(s); "
-          f"integrator step h = {integrator.DEFAULT_STEP}")
 
-    # ---- compile / warm-up ----------------------------------------------------------------
+def _warm_up(s0: np.ndarray, beta: float, cold: bool) -> dict[str, Any]:
+    """The first kernel call (cache hit or JIT) and, with ``cold``, a cold compile."""
     compile_info: dict[str, Any] = dict(import_s=_T_IMPORT)
-    t_first, _ = _timed_first_call(lambda: integrator.swing_to_strike(0, s0, 0.0, beta))
-    st = integrator._swing_to_strike.stats
+    t_first, _ = _timed_first_call(lambda: integrator.integrate_to_guard(0, s0, 0.0, beta, closed_form=False))
+    st = integrator._integrate_to_guard.stats
     compile_info.update(first_call_s=t_first, cache_hits=sum(st.cache_hits.values()),
                         cache_misses=sum(st.cache_misses.values()), cache_path=st.cache_path)
     how = "loaded from the numba on-disk cache" if compile_info["cache_hits"] else "JIT compiled"
     print(f"\nwarm-up (not in the timings): import {_T_IMPORT * 1e3:.0f} ms; first kernel call "
           f"{t_first * 1e3:.1f} ms ({how}, hits={compile_info['cache_hits']}, "
           f"misses={compile_info['cache_misses']})")
-    if not args.no_cold_compile:
-        cold = cold_compile()
-        compile_info["cold"] = cold
-        if "error" in cold:
-            print(f"cold compile subprocess failed: {cold['error']}")
+    if cold:
+        cold_info = cold_compile()
+        compile_info["cold"] = cold_info
+        if "error" in cold_info:
+            print(f"cold compile subprocess failed: {cold_info['error']}")
         else:
             print(f"cold numba compile (fresh interpreter, empty NUMBA_CACHE_DIR): first call "
-                  f"{cold['first_call_s']:.2f} s (misses={cold['cache_misses']}), import "
-                  f"{cold['import_s'] * 1e3:.0f} ms, next call {cold['second_call_s'] * 1e3:.2f} ms")
+                  f"{cold_info['first_call_s']:.2f} s (misses={cold_info['cache_misses']}), import "
+                  f"{cold_info['import_s'] * 1e3:.0f} ms, next call {cold_info['second_call_s'] * 1e3:.2f} ms")
+    return compile_info
 
+
+def _combinations(base_params: WalkerParams) -> list[dict]:
     combos = []
     for plant in PLANTS:
         params = base_params.replace(plant=plant)
@@ -292,8 +286,11 @@ def main(argv=None) -> int:
             law = laws.torque_law(law_name)
             combos.append(dict(plant=plant, law=law_name, params=params.replace(torque_law=law_name),
                                pid=pid, fn=law))
+    return combos
 
-    # ---- references ----------------------------------------------------------------------
+
+def _references(combos: list[dict], s0: np.ndarray, beta: float) -> float:
+    """Each combination's reference u, step time and strike state; the reference self-check."""
     print("\nreferences: closed form (10) on linear; solve_ivp DOP853 rtol=atol=1e-13 otherwise")
     for c in combos:
         plant, params = c["plant"], c["params"]
@@ -312,8 +309,11 @@ def main(argv=None) -> int:
     ref_check = _maxabs(ivp_lin, lin["ref"])
     print(f"  reference self-check: solve_ivp rtol=atol=1e-13 vs closed form (10), linear plant: "
           f"{ref_check:.2e}")
+    return ref_check
 
-    # ---- baseline tolerances, determined empirically -------------------------------------
+
+def _baseline_tolerances(combos: list[dict], s0: np.ndarray, beta: float) -> None:
+    """The loosest baseline tolerances that meet ACCURACY, determined empirically."""
     print(f"\nbaseline tolerance (loosest rtol=atol [and brentq xtol] whose strike state, and that of "
           f"every tighter setting, is within {ACCURACY:g} of the reference):")
     for c in combos:
@@ -344,7 +344,9 @@ def main(argv=None) -> int:
                  if c["law"] == "exact" else "")
         print(f"  {plant:9s} {c['law']:8s}: rtol=atol={tol:.0e} ({nfev} rhs evaluations){extra}")
 
-    # ---- warm-up calls and results of each method ----------------------------------------
+
+def _warm_calls(combos: list[dict], s0: np.ndarray, beta: float) -> None:
+    """Each method's callable, its first (warm-up) call and the accuracy of its result."""
     for c in combos:
         plant, params, pid, fn, law_name = c["plant"], c["params"], c["pid"], c["fn"], c["law"]
         c["ours_call"] = lambda fn=fn, params=params, pid=pid: our_step(fn, params, pid, beta, s0)
@@ -367,16 +369,18 @@ def main(argv=None) -> int:
             c["warm_cf_s"], cf = _timed_first_call(c["cf_call"])
             c["err_cf"] = _maxabs(cf[2], c["ref"])
 
-    # ---- timing: rounds interleaved, so drift hits every method alike ------------------------
-    print(f"\ntiming: {args.repeats} rounds per method, each >= {args.min_time:g} s of calls ...",
+
+def _time_rounds(combos: list[dict], repeats: int, min_time: float) -> None:
+    """Timing: rounds interleaved, so drift hits every method alike; medians and ratios."""
+    print(f"\ntiming: {repeats} rounds per method, each >= {min_time:g} s of calls ...",
           flush=True)
     for c in combos:
-        c["n_ours"] = _autorange(c["ours_call"], args.min_time)
-        c["n_base"] = _autorange(c["base_call"], args.min_time)
+        c["n_ours"] = _autorange(c["ours_call"], min_time)
+        c["n_base"] = _autorange(c["base_call"], min_time)
         if "cf_call" in c:
-            c["n_cf"] = _autorange(c["cf_call"], args.min_time)
+            c["n_cf"] = _autorange(c["cf_call"], min_time)
         c["t_ours"], c["t_base"], c["t_cf"] = [], [], []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         for c in combos:
             c["t_ours"].append(_batch(c["ours_call"], c["n_ours"]))
             c["t_base"].append(_batch(c["base_call"], c["n_base"]))
@@ -390,7 +394,8 @@ def main(argv=None) -> int:
             c["cf_us"] = statistics.median(c["t_cf"]) * 1e6
             c["ours_over_cf"] = c["ours_us"] / c["cf_us"]
 
-    # ---- the table -----------------------------------------------------------------------------
+
+def _print_table(combos: list[dict], repeats: int) -> None:
     hdr = (f"{'plant':9s} {'law':8s} {'ours us/step':>12s} {'baseline us/step':>16s} "
            f"{'speed-up':>9s} {'err ours':>9s} {'err base':>9s} {'ours-base':>9s}  accuracy")
     print("\n" + hdr)
@@ -399,7 +404,7 @@ def main(argv=None) -> int:
         print(f"{c['plant']:9s} {c['law']:8s} {c['ours_us']:12.1f} {c['base_us']:16.1f} "
               f"{c['speedup']:8.1f}x {c['err_ours']:9.1e} {c['err_base']:9.1e} "
               f"{c['ours_vs_base']:9.1e}  {'PASS' if c['pass'] else 'FAIL'}")
-    print(f"(median of {args.repeats} rounds; err = max abs difference of the strike state "
+    print(f"(median of {repeats} rounds; err = max abs difference of the strike state "
           f"(theta, theta_dot, gamma, gamma_dot) from the reference; PASS = both <= {ACCURACY:g})")
 
     print("\nlinear plant vs its closed form ((11) tau, (12) u, (10) state, (6)+(5) impact):")
@@ -412,15 +417,16 @@ def main(argv=None) -> int:
     print("  " + "; ".join(f"{c['plant'][:3]}-{c['law']}: {c['warm_ours_s'] * 1e3:.2f} / "
                            f"{c['warm_base_s'] * 1e3:.1f}" for c in combos))
 
-    # ---- walks ---------------------------------------------------------------------------------
+
+def _walks(base_params: WalkerParams, x01: float, walk_steps: int) -> list[dict]:
     walks = []
-    if args.walk_steps:
-        print(f"\n{args.walk_steps}-step hybrid.walk, exact law, from x0 = x01:")
+    if walk_steps:
+        print(f"\n{walk_steps}-step hybrid.walk, exact law, from x0 = x01:")
         for plant in PLANTS:
             params = base_params.replace(plant=plant, torque_law="exact")
             hybrid.walk(params, laws.exact_torque, laws.impulse, 3, x0=x01)   # warm-up
             t0 = time.perf_counter()
-            res = hybrid.walk(params, laws.exact_torque, laws.impulse, args.walk_steps, x0=x01)
+            res = hybrid.walk(params, laws.exact_torque, laws.impulse, walk_steps, x0=x01)
             dt = time.perf_counter() - t0
             w = dict(plant=plant, steps=res.steps_walked, seconds=dt,
                      steps_per_s=res.steps_walked / dt if dt > 0 else math.nan,
@@ -428,8 +434,10 @@ def main(argv=None) -> int:
             walks.append(w)
             print(f"  {plant:9s}: {w['steps']} steps in {dt:.2f} s = {w['steps_per_s']:,.0f} steps/s "
                   f"({'fell: ' + str(res.fall_reason) if res.fell else 'no fall'})")
+    return walks
 
-    # ---- targets -------------------------------------------------------------------------------
+
+def _targets(combos: list[dict]) -> dict[str, Any]:
     nl = next(c for c in combos if c["plant"] == "nonlinear" and c["law"] == "exact")
     met = nl["speedup"] >= SPEEDUP_TARGET and nl["pass"]
     print("\ntargets:")
@@ -440,43 +448,71 @@ def main(argv=None) -> int:
     n_pass = sum(c["pass"] for c in combos)
     print(f"  equal accuracy (strike state within {ACCURACY:g} of the reference, ours and baseline): "
           f"{n_pass}/{len(combos)} PASS")
+    return dict(nonlinear_exact_speedup=nl["speedup"], speedup_target=SPEEDUP_TARGET,
+                speedup_met=met,
+                linear_ours_over_closed_form={c["law"]: c["ours_over_cf"]
+                                              for c in combos if c["plant"] == "linear"},
+                accuracy_pass=n_pass, combinations=len(combos))
+
+
+def _write_json(path: str, meta: dict, compile_info: dict, ref_check: float, combos: list[dict],
+                walks: list[dict], targets: dict) -> None:
+    keys = ("plant", "law", "ours_us", "base_us", "speedup", "err_ours", "err_base",
+            "ours_vs_base", "pass", "tol", "xtol", "brent_evals", "nfev", "u_ref", "u_ours",
+            "u_base", "tau_ref", "tau_ours", "tau_base", "n_ours", "n_base", "warm_ours_s",
+            "warm_base_s", "cf_us", "ours_over_cf", "err_cf")
+    rows = []
+    for c in combos:
+        row = {k: c[k] for k in keys if k in c}
+        row["xtol"] = None if not math.isfinite(row["xtol"]) else row["xtol"]
+        row.update(t_ours_s=c["t_ours"], t_base_s=c["t_base"], t_cf_s=c["t_cf"] or None,
+                   strike_ref=np.asarray(c["ref"]).tolist(),
+                   strike_ours=c["strike_ours"].tolist(),
+                   strike_base=np.asarray(c["strike_base"]).tolist())
+        rows.append(row)
+    out = dict(meta=meta, compile=compile_info, reference_self_check=ref_check, rows=rows,
+               walks=walks, targets=targets)
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    with open(path, "w") as fh:
+        json.dump(out, fh, indent=2)
+    print(f"wrote {path}")
+
+
+def main(argv=None) -> int:
+    args = _parse_args(argv)
+    t_run0 = time.perf_counter()
+    base_params = WalkerParams()
+    beta = base_params.strike_angle
+    x01 = closed_form.fixed_points(base_params)[0]
+    s0 = hybrid.initial_state(base_params, x01)
+    print(f"bench_core: one step from the period-1 fixed point x01 = {x01!r} "
+          f"(beta={beta}, a={base_params.impulse_gain_a}, c={base_params.impulse_offset_c})")
+    print(f"start state (theta, theta_dot, gamma, gamma_dot) = {s0.tolist()}")
+    print(f"python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, "
+          f"numba {__import__('numba').__version__}, {os.cpu_count()} cpu(s); "
+          f"integrator step h = {integrator.DEFAULT_STEP}")
+    compile_info = _warm_up(s0, beta, not args.no_cold_compile)
+    combos = _combinations(base_params)
+    ref_check = _references(combos, s0, beta)
+    _baseline_tolerances(combos, s0, beta)
+    _warm_calls(combos, s0, beta)
+    _time_rounds(combos, args.repeats, args.min_time)
+    _print_table(combos, args.repeats)
+    walks = _walks(base_params, x01, args.walk_steps)
+    targets = _targets(combos)
     total = time.perf_counter() - t_run0
     print(f"\ntotal run time {total:.1f} s")
-
     if args.json:
-        keys = ("plant", "law", "ours_us", "base_us", "speedup", "err_ours", "err_base",
-                "ours_vs_base", "pass", "tol", "xtol", "brent_evals", "nfev", "u_ref", "u_ours",
-                "u_base", "tau_ref", "tau_ours", "tau_base", "n_ours", "n_base", "warm_ours_s",
-                "warm_base_s", "cf_us", "ours_over_cf", "err_cf")
-        rows = []
-        for c in combos:
-            row = {k: c[k] for k in keys if k in c}
-            row["xtol"] = None if not math.isfinite(row["xtol"]) else row["xtol"]
-            row.update(t_ours_s=c["t_ours"], t_base_s=c["t_base"], t_cf_s=c["t_cf"] or None,
-                       strike_ref=np.asarray(c["ref"]).tolist(),
-                       strike_ours=c["strike_ours"].tolist(),
-                       strike_base=np.asarray(c["strike_base"]).tolist())
-            rows.append(row)
-        out = dict(
-            meta=dict(python=platform.python_version(), numpy=np.__version__,
-                      scipy=scipy.__version__, numba=__import__("numba").__version__,
-                      cpus=os.cpu_count(), machine=platform.machine(), repeats=args.repeats,
-                      min_time_s=args.min_time, integrator_step=integrator.DEFAULT_STEP,
-                      accuracy=ACCURACY, reference_tol=REF_TOL, bracket_half_width=BRACKET,
-                      x01=x01, start=s0.tolist(), params=base_params.as_dict(),
-                      total_run_s=total),
-            compile=compile_info, reference_self_check=ref_check, rows=rows, walks=walks,
-            targets=dict(nonlinear_exact_speedup=nl["speedup"], speedup_target=SPEEDUP_TARGET,
-                         speedup_met=met,
-                         linear_ours_over_closed_form={c["law"]: c["ours_over_cf"]
-                                                       for c in combos if c["plant"] == "linear"},
-                         accuracy_pass=n_pass, combinations=len(combos)))
-        d = os.path.dirname(os.path.abspath(args.json))
-        os.makedirs(d, exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
-        print(f"wrote {args.json}")
-    return 0 if n_pass == len(combos) else 1
+        meta = dict(python=platform.python_version(), numpy=np.__version__,
+                    scipy=scipy.__version__, numba=__import__("numba").__version__,
+                    cpus=os.cpu_count(), machine=platform.machine(), repeats=args.repeats,
+                    min_time_s=args.min_time, integrator_step=integrator.DEFAULT_STEP,
+                    accuracy=ACCURACY, reference_tol=REF_TOL, bracket_half_width=BRACKET,
+                    x01=x01, start=s0.tolist(), params=base_params.as_dict(),
+                    total_run_s=total)
+        _write_json(args.json, meta, compile_info, ref_check, combos, walks, targets)
+    return 0 if targets["accuracy_pass"] == len(combos) else 1
 
 
 if __name__ == "__main__":

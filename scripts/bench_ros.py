@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import sys
 import tempfile
 import time
@@ -28,8 +27,9 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from biped_sim.bag import contract
+from biped_sim.ros.environment import setup_environment
 
-contract.setup_environment()
+setup_environment()
 
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402

@@ -1,7 +1,9 @@
 """Small pieces every command-line tool of the package shares (no ROS, no numpy).
 
-- :class:`ProgressLine`: a throttled one-line progress display on stderr (on a terminal
-  unless forced);
+- :class:`ProgressLine`: the one progress display of the package, a throttled line on stderr
+  (on a terminal unless forced; nothing at all otherwise), and :class:`CountProgress` on it,
+  ``label [bar] k/total unit  rate unit/s`` (the walk of ``run``, the walks of
+  ``bifurcation``);
 - :func:`number`: an argparse ``type`` for a ranged number with a one-line message;
 - :func:`domain_from_env`: ``ROS_DOMAIN_ID`` checked (0 to 232).
 """
@@ -16,7 +18,15 @@ from typing import Callable, Optional
 
 
 class ProgressLine:
-    """``show(text)`` at most every ``interval`` seconds (``force`` to draw now); ``done()``."""
+    """``show(text)`` at most every ``interval`` seconds (``force`` to draw now); ``done()``.
+
+    Parameters
+    ----------
+    enabled : bool, optional
+        Draw at all; default: when stderr is a terminal.
+    interval : float
+        Seconds between two drawn lines (wall clock).
+    """
 
     def __init__(self, enabled: Optional[bool] = None, interval: float = 0.2) -> None:
         self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
@@ -26,13 +36,16 @@ class ProgressLine:
 
     @staticmethod
     def bar(frac: float, width: int = 30) -> str:
+        """``width`` characters, ``#`` for the done fraction ``frac`` (clipped to [0, 1])."""
         n = int(width * min(max(frac, 0.0), 1.0))
         return "#" * n + "." * (width - n)
 
     def due(self, force: bool = False) -> bool:
+        """True if a line would be drawn now (enabled, and ``force`` or the interval passed)."""
         return self.enabled and (force or time.monotonic() - self.last >= self.interval)
 
     def show(self, text: str, force: bool = False) -> None:
+        """Draw ``text`` over the current line if :meth:`due`."""
         if not self.due(force):
             return
         self.last = time.monotonic()
@@ -41,10 +54,44 @@ class ProgressLine:
         self.shown = True
 
     def done(self) -> None:
+        """End the line (a newline) if one was drawn."""
         if self.shown:
             sys.stderr.write("\n")
             sys.stderr.flush()
             self.shown = False
+
+
+class CountProgress(ProgressLine):
+    """``label [bar] k/total unit  rate unit/s`` for ``k`` of ``total`` things done.
+
+    Parameters
+    ----------
+    label : str
+        The line's first word(s), e.g. ``"walking"``.
+    total : int
+        The count at the end (at least 1 is used).
+    unit : str
+        What is counted, plural, e.g. ``"steps"``.
+    enabled : bool, optional
+        As :class:`ProgressLine`.
+    """
+
+    def __init__(self, label: str, total: int, unit: str, enabled: Optional[bool] = None) -> None:
+        super().__init__(enabled)
+        self.label = label
+        self.unit = unit
+        self.total = max(int(total), 1)
+        self.start: Optional[tuple[float, int]] = None      # (time, k) of the first update
+
+    def update(self, k: int, force: bool = False) -> None:
+        """Draw the count ``k`` (if :meth:`due`); the rate is counted from the first update."""
+        if self.start is None:
+            self.start = (time.monotonic(), k)
+        if self.due(force):
+            t0, k0 = self.start
+            rate = (k - k0) / max(time.monotonic() - t0, 1e-9)
+            self.show(f"{self.label} [{self.bar(k / self.total)}] {k}/{self.total} {self.unit}  "
+                      f"{rate:,.0f} {self.unit}/s", force=True)
 
 
 def number(kind: type = float, low: Optional[float] = None, high: Optional[float] = None, *,

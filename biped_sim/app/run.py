@@ -8,7 +8,6 @@ walk, a fall, a command timeout, SIGINT/SIGTERM, a child process that dies, an e
 """
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess
@@ -16,7 +15,6 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Optional
 
 import yaml
@@ -24,12 +22,8 @@ import yaml
 from biped_sim.bag import contract
 from biped_sim.bag.format import BagError
 from biped_sim.bag.writer import check_bag_path
-from biped_sim.app.cliutil import ProgressLine
-from biped_sim.model.params import RunSettings, WalkerParams, specs
-
-SIM_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0")
-CTL_FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
-              "hip_mass", "foot_mass", "leg_length", "gravity")
+from biped_sim.app.cliutil import CountProgress
+from biped_sim.model.params import RunSettings, WalkerParams
 
 
 class RunError(Exception):
@@ -73,29 +67,13 @@ def node_parameters(params: WalkerParams, settings: RunSettings,
     With ``recorder``, the simulator and the controller wait for the recorder (``wait_for``).
     """
     w, r = params.as_dict(), settings.as_dict()
-    sim = {k: w[k] for k in SIM_FIELDS} | r
-    ctl = {k: w[k] for k in CTL_FIELDS} | {"integrator_step": r["integrator_step"],
-                                           "use_sim_time": True}
+    sim = {k: w[k] for k in contract.SIMULATOR_FIELDS} | r
+    ctl = {k: w[k] for k in contract.CONTROLLER_FIELDS} | {
+        "integrator_step": r["integrator_step"], "use_sim_time": True}
     if recorder:
         sim["wait_for"] = [contract.RECORDER_NODE]          # two lists: one would become a YAML
         ctl["wait_for"] = [contract.RECORDER_NODE]          # alias, which rcl does not parse
     return {contract.SIMULATOR_NODE: sim, contract.CONTROLLER_NODE: ctl}
-
-
-# -- progress ----------------------------------------------------------------------------
-class Progress(ProgressLine):
-    """The walk's progress bar: steps done of the total, and the rate."""
-
-    def __init__(self, total: int, enabled: Optional[bool] = None) -> None:
-        super().__init__(enabled)
-        self.total = max(total, 1)
-        self.t0 = time.monotonic()
-
-    def update(self, k: int, force: bool = False) -> None:
-        if self.due(force):
-            rate = k / max(time.monotonic() - self.t0, 1e-9)
-            self.show(f"walking [{self.bar(k / self.total)}] {k}/{self.total} steps  "
-                      f"{rate:,.0f} steps/s", force=True)
 
 
 # -- running -----------------------------------------------------------------------------
@@ -113,7 +91,7 @@ def run(params: WalkerParams, settings: RunSettings, *, bag: Optional[str] = Non
             raise RunError(str(exc)) from None
     t0 = time.monotonic()
     report = RunReport(bag=bag)
-    bar = Progress(settings.steps, progress)
+    bar = CountProgress("walking", settings.steps, "steps", progress)
     try:
         if processes:
             _run_processes(params, settings, bag, domain_id, bar, compression, stop, report)
@@ -210,7 +188,11 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
 
 
 def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
+    """The ``--processes`` run: the recorder here, the simulator and the controller as child
+    processes (:func:`_start_children`) over DDS; followed until the walk ends
+    (:func:`_walk_done`) or ``stop``, then the children are reaped and the report filled in."""
     from biped_sim.ros import node_support
+    from biped_sim.ros.recorder_node import RecorderNode
     import rclpy
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1")
     # Without --bag the recorder still runs, into a temporary file: it is how this process
@@ -220,67 +202,26 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
         fd, scratch = tempfile.mkstemp(suffix=".mcap", prefix="biped_run_")
         os.close(fd)
         bag = scratch
-    per_node = node_parameters(params, settings, recorder=True)
-    tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_run_", delete=False)
-    with tmp:
-        yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)
+    params_file = _write_params_file(node_parameters(params, settings, recorder=True))
     ctx = node_support.init_context([], domain_id)
     recorder = None
     children: list[subprocess.Popen] = []
     try:
-        from biped_sim.ros.recorder_node import RecorderNode
         recorder = RecorderNode(bag, context=ctx, compression=compression,
                                 parameters=_parameters_record(params, settings, True, domain_id))
-        for module in ("biped_sim.ros.simulator_node", "biped_controller.controller_node"):
-            children.append(subprocess.Popen(
-                [sys.executable, "-m", module, "--ros-args", "--params-file", tmp.name,
-                 "--log-level", "warn"], env=env, start_new_session=True))
+        children = _start_children(params_file, env)
         sim_proc = children[0]
-
-        def done() -> bool:
-            if recorder is not None:
-                bar.update(recorder.steps_recorded)
-                if recorder.poll():
-                    return True
-            if sim_proc.poll() is not None:
-                return recorder is None or recorder.poll() or _drained(recorder)
-            return False
-
-        def _drained(rec) -> bool:
-            # the simulator process is gone: give its last messages a moment, then close
-            _wait(rec.poll, 2.0)
-            if not rec.closed:
-                rec.close(f"the simulator process exited (code {sim_proc.returncode}) "
-                          "before its final status was recorded")
-            return True
-
-        while not done() and not stop:
+        while not _walk_done(sim_proc, recorder, bar) and not stop:
             time.sleep(0.005)
         if stop:
             report.signal = stop.signal
             for ch in children:
                 if ch.poll() is None:
                     ch.send_signal(signal.SIGINT)
-            if recorder is not None:
-                _wait(recorder.poll, 3.0)
-        for ch in children:
-            try:
-                ch.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                ch.kill()
-                ch.wait()
-        if recorder is not None and recorder.final:
-            f = recorder.final
-            published = recorder.published_counts()
-            outcome = dict(state=f.get("state"), message=f.get("message", ""),
-                           steps_walked=int(f.get("steps_walked", 0)),
-                           fall_step=(int(f["step"]) if f.get("state") == "fell" else None),
-                           published=published)
-        else:
-            outcome = dict(state="stopped" if stop else "error",
-                           message=f"simulator exit code {sim_proc.returncode}",
-                           steps_walked=recorder.steps_recorded if recorder else 0)
-        _finish_report(report, outcome, recorder, recorder.sim_s if recorder else 0.0)
+            _wait(recorder.poll, 3.0)
+        _reap(children)
+        _finish_report(report, _processes_outcome(recorder, sim_proc, stop), recorder,
+                       recorder.sim_s)
     finally:
         for ch in children:
             if ch.poll() is None:
@@ -292,10 +233,67 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
             report.bag_note = report.bag_note or recorder.end_note
             recorder.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        os.unlink(tmp.name)
+        os.unlink(params_file)
         if scratch is not None:
             os.unlink(scratch)
             report.bag_note = None
+
+
+def _write_params_file(per_node: dict[str, dict[str, Any]]) -> str:
+    """A temporary ``/**``-style params file (``/<node>: ros__parameters:``); its path."""
+    tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_run_", delete=False)
+    with tmp:
+        yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)
+    return tmp.name
+
+
+def _start_children(params_file: str, env: dict[str, str]) -> list[subprocess.Popen]:
+    """The simulator and the controller node as OS processes (the simulator first)."""
+    children = []
+    for module in ("biped_sim.ros.simulator_node", "biped_controller.controller_node"):
+        children.append(subprocess.Popen(
+            [sys.executable, "-m", module, "--ros-args", "--params-file", params_file,
+             "--log-level", "warn"], env=env, start_new_session=True))
+    return children
+
+
+def _walk_done(sim_proc: subprocess.Popen, recorder, bar: CountProgress) -> bool:
+    """One look at a ``--processes`` walk: True once the recorder has it all, or the simulator
+    process is gone (then its last messages get 2 s, and the bag is closed with a note)."""
+    bar.update(recorder.steps_recorded)
+    if recorder.poll():
+        return True
+    if sim_proc.poll() is None:
+        return False
+    if not recorder.poll():
+        _wait(recorder.poll, 2.0)
+        if not recorder.closed:
+            recorder.close(f"the simulator process exited (code {sim_proc.returncode}) "
+                           "before its final status was recorded")
+    return True
+
+
+def _reap(children: list[subprocess.Popen], timeout: float = 10.0) -> None:
+    """Wait for every child process; kill one still running after ``timeout`` seconds."""
+    for ch in children:
+        try:
+            ch.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            ch.kill()
+            ch.wait()
+
+
+def _processes_outcome(recorder, sim_proc: subprocess.Popen, stop) -> dict[str, Any]:
+    """The simulator's outcome as the recorder saw it (its final status), else from the exit."""
+    if recorder.final:
+        f = recorder.final
+        return dict(state=f.get("state"), message=f.get("message", ""),
+                    steps_walked=int(f.get("steps_walked", 0)),
+                    fall_step=(int(f["step"]) if f.get("state") == "fell" else None),
+                    published=recorder.published_counts())
+    return dict(state="stopped" if stop else "error",
+                message=f"simulator exit code {sim_proc.returncode}",
+                steps_walked=recorder.steps_recorded)
 
 
 def _wait(done, timeout: float, poll: float = 0.005) -> bool:

@@ -1,8 +1,12 @@
 """Bifurcation analysis of the stride map (13) and of the simulated walker (the paper's Fig 8).
 
-Pure maths on numpy; no matplotlib at import (:func:`plot` imports it lazily and does not use
-pyplot), no ROS. The torque and impulse laws of the simulated sweep are passed in as
-arguments, as for :func:`biped_sim.model.hybrid.walk`.
+Pure maths on numpy and scipy; no matplotlib, no ROS (the figure is drawn by
+:func:`biped_sim.app.plots.plot_bifurcation`). The torque and impulse laws of the simulated sweep
+are passed in as arguments, as for :func:`biped_sim.model.hybrid.walk`.
+
+Not to be confused with :func:`biped_sim.theory.closed_form.stride_map` ``(x, params)``, the map
+(13) at the parameters' own ``a`` and ``c``: here :func:`stride_map_at` ``(x, params, param,
+value)`` evaluates it with the swept coefficient set to ``value`` (an array over a sweep).
 
 The swept parameter ``p`` is ``a`` (gain) or ``c`` (offset) of the impulse law (6)
 ``p = a (theta_dot^-)^2 + c``. Notation: ``S = sin(beta)/(l m_H)``, ``cb = cos(beta)``.
@@ -100,14 +104,31 @@ def _coeffs(params: WalkerParams, param: str, value):
 
 # -- the map (13) and its closed forms -----------------------------------------------------------
 
-def stride_map(x, params: WalkerParams, param: str, value):
-    """(13) ``f(x) = cb x + S (a x^2 + c)`` with ``param`` set to ``value`` (numpy-vectorised)."""
+def stride_map_at(x, params: WalkerParams, param: str, value):
+    """The stride map (13) ``f(x) = cb x + S (a x^2 + c)`` with ``param`` set to ``value``.
+
+    Parameters
+    ----------
+    x : float or ndarray
+        ``x_k``, the stance-leg angular velocity at the start of step k [rad/t_n].
+    params : WalkerParams
+        ``beta``, ``S = impulse_scale`` and the coefficient that is not swept.
+    param : {"a", "c"}
+        The swept coefficient of the impulse law (6).
+    value : float or ndarray
+        Its value(s); arrays broadcast against ``x``.
+
+    Returns
+    -------
+    float or ndarray
+        ``x_{k+1}``.
+    """
     a, c = _coeffs(params, param, value)
     return math.cos(params.strike_angle) * x + params.impulse_scale * (a * x * x + c)
 
 
-def stride_map_slope(x, params: WalkerParams, param: str, value):
-    """``f'(x) = cb + 2 a S x`` (the multiplier (18) at a fixed point)."""
+def stride_map_slope_at(x, params: WalkerParams, param: str, value):
+    """``f'(x) = cb + 2 a S x`` of :func:`stride_map_at` (the multiplier (18) at a fixed point)."""
     a, _ = _coeffs(params, param, value)
     return math.cos(params.strike_angle) + 2.0 * a * params.impulse_scale * x
 
@@ -152,7 +173,7 @@ def iterate_map(params: WalkerParams, param: str, values: np.ndarray, transient:
     alive = np.ones(n, dtype=bool)
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(1, transient + keep + 1):
-            x = np.where(alive, stride_map(x, params, param, values), np.nan)
+            x = np.where(alive, stride_map_at(x, params, param, values), np.nan)
             bad = alive & ~(np.abs(x) <= bound)
             esc[bad] = k
             alive &= ~bad
@@ -204,7 +225,7 @@ def map_lyapunov(points: np.ndarray, params: WalkerParams, param: str, value: fl
     pts = np.asarray(points, dtype=float)
     if pts.size == 0 or not np.all(np.isfinite(pts)):
         return math.nan
-    d = np.abs(stride_map_slope(pts, params, param, value))
+    d = np.abs(stride_map_slope_at(pts, params, param, value))
     return float(np.mean(np.log(np.maximum(d, 1e-300))))
 
 
@@ -227,8 +248,8 @@ def _cycle_multiplier(x: float, N: int, params: WalkerParams, param: str, p: flo
     """``(f^N(x), (f^N)'(x))`` by the chain rule."""
     d = 1.0
     for _ in range(N):
-        d *= stride_map_slope(x, params, param, p)
-        x = stride_map(x, params, param, p)
+        d *= stride_map_slope_at(x, params, param, p)
+        x = stride_map_at(x, params, param, p)
     return x, d
 
 
@@ -257,7 +278,7 @@ def _polish_cycle(x: float, N: int, params: WalkerParams, param: str, p: float,
         half, _ = _cycle_multiplier(x, N // 2, params, param, p)
         orbit = [x]
         for _ in range(N - 1):
-            orbit.append(stride_map(orbit[-1], params, param, p))
+            orbit.append(stride_map_at(orbit[-1], params, param, p))
         spread = max(orbit) - min(orbit)
         if not abs(half - x) > 1e-9 * (1.0 + spread):
             return None
@@ -288,83 +309,122 @@ def period_doubling_points(params: WalkerParams, param: str, n_max: int = 6, *,
     or ``c -> 0``, where the fixed point attracts with multiplier close to ``cos beta``).
     Stops early (fewer onsets) if a level cannot be bracketed within the parameter table's range.
     """
-    name = _field(param)
+    _field(param)
     direction = 1.0 if param == "a" else -1.0          # the cascade's direction (docstring)
-    p = (1e-6 if param == "a" else -1e-6) if start is None else float(start)
+    p0 = (1e-6 if param == "a" else -1e-6) if start is None else float(start)
     limit = 1.0e5 if param == "a" else -1.0e5
-    x = params.x0
-    for _ in range(5000):
-        x = stride_map(x, params, param, p)
-        if not abs(x) < 1e8:
-            return []
-    r = _polish_cycle(x, 1, params, param, p)
-    if r is None or not abs(r[1]) < 1.0:
+    x = _attracting_fixed_point(params, param, p0)
+    if x is None:
         return []
-    x = r[0]
     onsets: list[Onset] = []
-    h = 1e-3 * max(1.0, abs(p))
-    h_max = math.inf
+    p, previous = p0, p0
+    h, h_max = 1e-3 * max(1.0, abs(p0)), math.inf
     for n in range(1, n_max + 1):
         N = 2 ** (n - 1)
-        known = [(p, x)]
-        q = p
-        found = None
-        while True:
-            q_try = p + direction * h
-            if (q_try - limit) * direction > 0 or h < 1e-14 * max(1.0, abs(p)):
-                return onsets
-            r = _polish_cycle(x, N, params, param, q_try)
-            if r is None:
-                h *= 0.5
-                continue
-            if r[1] <= -1.0:
-                found = (q_try, r[0])
-                break
-            p, x = q_try, r[0]
-            known.append((p, x))
-            h = min(2.0 * h, h_max)
-        q, xq = found
-        known.append((q, xq))
-
-        def lam_plus_one(t: float) -> float:
-            x_near = min(known, key=lambda kv: abs(kv[0] - t))[1]
-            rr = _polish_cycle(x_near, N, params, param, t)
-            if rr is None:
-                raise ArithmeticError(f"lost the {N}-cycle at {param}={t!r}")
-            known.append((t, rr[0]))
-            return rr[1] + 1.0
-
-        try:
-            root = brentq(lam_plus_one, min(p, q), max(p, q), xtol=1e-13 * max(1.0, abs(p)),
-                          rtol=4 * np.finfo(float).eps, maxiter=200)
-        except (ArithmeticError, ValueError):
+        flip = _continue_to_flip(x, N, params, param, p, h, h_max, direction, limit)
+        if flip is None:
             return onsets
-        rr = _polish_cycle(min(known, key=lambda kv: abs(kv[0] - root))[1], N, params, param, root)
-        if rr is None:
+        known, p, q = flip
+        onset = _flip_value(known, N, params, param, p, q)
+        if onset is None:
             return onsets
-        onsets.append(Onset(n, float(root), N, float(rr[0])))
-        # enter the 2N-cycle's window
-        width = abs(root - (onsets[-2].value if len(onsets) > 1 else
-                            ((1e-6 if param == "a" else -1e-6) if start is None else float(start))))
-        step = 0.05 * width
-        entered = None
-        for _ in range(30):
-            pn = root + direction * step
-            xi = rr[0] + 1e-6 * (1.0 + abs(rr[0]))
-            for _ in range(4000 + 200 * N):
-                xi = stride_map(xi, params, param, pn)
-            if math.isfinite(xi):
-                cand = _polish_cycle(xi, 2 * N, params, param, pn)
-                if cand is not None and abs(cand[1]) < 1.0:
-                    entered = (pn, cand[0])
-                    break
-            step *= 0.5
+        root, x_cycle = onset
+        onsets.append(Onset(n, root, N, x_cycle))
+        width = abs(root - previous)
+        previous = root
+        entered = _enter_doubled_window(root, x_cycle, N, width, direction, params, param)
         if entered is None:
             return onsets
-        p, x = entered
-        h = 0.25 * step
-        h_max = width
+        p, x, step = entered
+        h, h_max = 0.25 * step, width
     return onsets
+
+
+def _attracting_fixed_point(params: WalkerParams, param: str, p: float) -> Optional[float]:
+    """``x`` on the fixed point of (13) at ``p`` (5000 iterates from ``params.x0``, then Newton),
+    or None if the orbit escapes or the fixed point does not attract."""
+    x = params.x0
+    for _ in range(5000):
+        x = stride_map_at(x, params, param, p)
+        if not abs(x) < 1e8:
+            return None
+    r = _polish_cycle(x, 1, params, param, p)
+    if r is None or not abs(r[1]) < 1.0:
+        return None
+    return r[0]
+
+
+def _continue_to_flip(x: float, N: int, params: WalkerParams, param: str, p: float, h: float,
+                      h_max: float, direction: float, limit: float
+                      ) -> Optional[tuple[list[tuple[float, float]], float, float]]:
+    """Continue the attracting N-cycle through ``(p, x)`` in ``direction`` (steps from ``h``,
+    doubled up to ``h_max`` while accepted, halved on failure) until ``Lambda_N <= -1``.
+
+    Returns ``(known, p, q)``: the ``(value, x)`` pairs met, the last value with
+    ``Lambda_N > -1`` and the first with ``Lambda_N <= -1``; None past ``limit`` or when the
+    step underflows.
+    """
+    known = [(p, x)]
+    while True:
+        q = p + direction * h
+        if (q - limit) * direction > 0 or h < 1e-14 * max(1.0, abs(p)):
+            return None
+        r = _polish_cycle(x, N, params, param, q)
+        if r is None:
+            h *= 0.5
+            continue
+        if r[1] <= -1.0:
+            known.append((q, r[0]))
+            return known, p, q
+        p, x = q, r[0]
+        known.append((p, x))
+        h = min(2.0 * h, h_max)
+
+
+def _nearest(known: list[tuple[float, float]], t: float) -> float:
+    """The ``x`` of the ``(value, x)`` pair whose value is nearest ``t``."""
+    return min(known, key=lambda kv: abs(kv[0] - t))[1]
+
+
+def _flip_value(known: list[tuple[float, float]], N: int, params: WalkerParams, param: str,
+                p: float, q: float) -> Optional[tuple[float, float]]:
+    """Brent's method on ``Lambda_N + 1`` between ``p`` and ``q``: ``(onset, x on the N-cycle
+    there)``, or None if the cycle is lost (``known`` gains the points met)."""
+    def lam_plus_one(t: float) -> float:
+        rr = _polish_cycle(_nearest(known, t), N, params, param, t)
+        if rr is None:
+            raise ArithmeticError(f"lost the {N}-cycle at {param}={t!r}")
+        known.append((t, rr[0]))
+        return rr[1] + 1.0
+
+    try:
+        root = brentq(lam_plus_one, min(p, q), max(p, q), xtol=1e-13 * max(1.0, abs(p)),
+                      rtol=4 * np.finfo(float).eps, maxiter=200)
+    except (ArithmeticError, ValueError):
+        return None
+    rr = _polish_cycle(_nearest(known, root), N, params, param, root)
+    if rr is None:
+        return None
+    return float(root), float(rr[0])
+
+
+def _enter_doubled_window(root: float, x_cycle: float, N: int, width: float, direction: float,
+                          params: WalkerParams, param: str
+                          ) -> Optional[tuple[float, float, float]]:
+    """A value just beyond the onset ``root`` where the 2N-cycle attracts: ``(value, x on the
+    2N-cycle, step beyond root)``, trying steps ``0.05 width`` halved up to 30 times, or None."""
+    step = 0.05 * width
+    for _ in range(30):
+        pn = root + direction * step
+        xi = x_cycle + 1e-6 * (1.0 + abs(x_cycle))
+        for _ in range(4000 + 200 * N):
+            xi = stride_map_at(xi, params, param, pn)
+        if math.isfinite(xi):
+            cand = _polish_cycle(xi, 2 * N, params, param, pn)
+            if cand is not None and abs(cand[1]) < 1.0:
+                return pn, cand[0], step
+        step *= 0.5
+    return None
 
 
 def feigenbaum_estimates(onsets: Sequence[float]) -> list[float]:
@@ -398,7 +458,7 @@ def hybrid_sweep(params: WalkerParams, param: str, values: np.ndarray, torque_la
     ``fall_step``, ``fall_reason``, ``steps_walked``, ``lyapunov`` (NaN if it fell) and
     ``points`` (the kept ``x_k``, None if it fell).
     """
-    from biped_sim.model.hybrid import walk
+    from biped_sim.model.hybrid import walk     # numba: only when walks are asked for
     name = _field(param)
     out = []
     for i, v in enumerate(np.asarray(values, dtype=float)):
@@ -561,7 +621,7 @@ def sweep(params: WalkerParams, param: str, values: Sequence[float], *,
                                      law=params.torque_law if hyb is not None else None))
 
 
-# -- figure --------------------------------------------------------------------------------------
+# -- summary -------------------------------------------------------------------------------------
 
 def summary_lines(result: Bifurcation) -> list[str]:
     """A plain-text summary: onsets against the closed forms, delta, ranges, counts, timing."""

@@ -36,6 +36,22 @@ def test_conjugacy_mu_matches_paper_a1_closed_form_19():
         "closed-form a1 from mu_1 = -3/4 differs from the README's 119.709168"
 
 
+def test_stride_map_at_is_closed_form_stride_map_with_the_swept_value_substituted():
+    """bifurcation.stride_map_at(x, params, param, value) is (13) of closed_form.stride_map(x,
+    params) at params.replace(<param>=value), elementwise over an array of values."""
+    xs = np.array([-0.25, -0.2083, -0.15])
+    for param, field, values in (("a", "impulse_gain_a", [60.0, 117.0, 130.0]),
+                                 ("c", "impulse_offset_c", [-8.0, -5.5, -1.0])):
+        got = bifurcation.stride_map_at(xs, PAPER, param, np.array(values))
+        want = [closed_form.stride_map(float(x), PAPER.replace(**{field: v}))
+                for x, v in zip(xs, values)]
+        assert np.allclose(got, want, rtol=0.0, atol=1e-15), f"{param}: {got} vs {want}"
+        slope = bifurcation.stride_map_slope_at(xs, PAPER, param, np.array(values))
+        want_slope = [closed_form.stride_map_slope(float(x), PAPER.replace(**{field: v}))
+                      for x, v in zip(xs, values)]
+        assert np.allclose(slope, want_slope, rtol=0.0, atol=1e-15), f"{param} slope: {slope}"
+
+
 def test_numerical_a1_equals_closed_form_19(onsets_a):
     assert onsets_a[0].index == 1 and onsets_a[0].period == 1, "first onset is the period-1 flip"
     assert abs(onsets_a[0].value - closed_form.a1(PAPER)) < 1e-6, \

@@ -78,3 +78,47 @@ def test_readme_plant_law_table_is_what_the_command_prints():
     readme = (pathlib.Path(__file__).resolve().parents[2] / "README.md").read_text()
     table = cli("table", "--markdown", "--steps", "1000").stdout.strip()
     assert table in readme, "README table is stale: regenerate it with the command"
+
+
+def test_every_command_is_a_module_with_name_add_parser_and_main():
+    """cli/main.py builds its parser from the command modules only (NAME, add_parser, main)."""
+    import argparse
+
+    from biped_sim.app.cli import main as cli_main
+    names = [command.NAME for command in cli_main.COMMANDS]
+    assert names == ["theory", "simulate", "floquet", "run", "table", "info", "analyze",
+                     "bifurcation", "replay", "figures"], names
+    for command in cli_main.COMMANDS:
+        assert command.__name__ == f"biped_sim.app.cli.{command.NAME}", command.__name__
+        assert callable(command.add_parser) and callable(command.main), command.NAME
+    sub = cli_main.build_parser()._subparsers._group_actions[0]
+    assert isinstance(sub, argparse._SubParsersAction) and list(sub.choices) == names, \
+        list(sub.choices)
+
+
+def test_importing_the_cli_pulls_neither_rclpy_nor_matplotlib():
+    code = ("import sys, biped_sim.app.cli.main; "
+            "bad = [m for m in ('rclpy', 'matplotlib') if m in sys.modules]; "
+            "assert not bad, bad")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+
+
+def test_progress_line_is_silent_off_a_terminal_and_counts_on_one(capsys):
+    from biped_sim.app.cliutil import CountProgress
+    off = CountProgress("walking", 10, "steps", enabled=False)
+    for k in range(11):
+        off.update(k, force=True)
+    off.done()
+    assert capsys.readouterr().err == "", "a disabled progress line wrote to stderr"
+    on = CountProgress("walking", 10, "steps", enabled=True)
+    on.update(0)
+    on.update(5)                      # within the interval: not drawn
+    on.update(10, force=True)
+    on.done()
+    err = capsys.readouterr().err
+    lines = err.split("\r")[1:]
+    assert len(lines) == 2, f"expected two drawn lines, got {err!r}"
+    assert lines[0].startswith("walking [" + "." * 30 + "] 0/10 steps  0 steps/s"), lines[0]
+    assert lines[1].startswith("walking [" + "#" * 30 + "] 10/10 steps  "), lines[1]
+    assert err.endswith("\033[K\n"), f"done() ends the line: {err!r}"

@@ -1,5 +1,12 @@
 """What every ``biped-walk`` command shares: the parser class with one-line errors, the flags
-generated from the parameter table, ranged number types, and each command's examples."""
+generated from the parameter table, ranged number types, and each command's examples.
+
+Every command is a module ``biped_sim.app.cli.<command>`` with ``NAME``, ``add_parser(sub)``
+(registers the subparser, its flags and epilog) and ``main(args) -> int`` (runs it, returns the
+exit code); :mod:`biped_sim.app.cli.main` builds the parser from the list of those modules.
+As building the parser imports every command module, a command module imports the maths
+(scipy, numba: about a second), rclpy and matplotlib inside its ``main``, not at its top.
+"""
 from __future__ import annotations
 
 import argparse
@@ -58,6 +65,21 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def usage_error(error: object, prog: str = "biped-walk") -> int:
+    """Write ``prog: error: <error>`` (one line) on stderr; return the exit code 2."""
+    sys.stderr.write(f"{prog}: error: {error}\n")
+    return 2
+
+
+def add_command(sub: Any, name: str, help_: str) -> argparse.ArgumentParser:
+    """The subparser ``name`` with ``help_`` as help and description, the command's
+    :data:`EXAMPLES` as epilog, and the walker parameter flags (:func:`add_param_flags`)."""
+    parser = sub.add_parser(name, help=help_, description=help_, epilog=EXAMPLES[name],
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_param_flags(parser)
+    return parser
+
+
 def add_param_flags(parser: argparse.ArgumentParser, table: type = WalkerParams,
                     title: str = "walker parameters (defaults: the paper's section 4)") -> None:
     """One flag per field of a parameter table (default WalkerParams), with unit and range."""
@@ -83,6 +105,8 @@ def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str
 
 
 def params_from_args(args: argparse.Namespace) -> WalkerParams:
+    """The walker parameters of the flags given (the paper's values for the others); a
+    ValueError naming the field, its value and the accepted range for a bad one."""
     return WalkerParams.from_mapping(table_args(args))
 
 

@@ -5,19 +5,35 @@ mid-run), streams it up to the last complete chunk and says so.
 """
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from datetime import datetime, timezone
+from typing import Any
 
-from biped_sim.bag.reader import Bag, open_bag
-from biped_sim.bag.format import BagError
-
+from biped_sim.app.cli.common import EXAMPLES, usage_error
 from biped_sim.bag.contract import PARAMETERS_RECORD
+from biped_sim.bag.format import BagError
+from biped_sim.bag.reader import Bag, open_bag
+from biped_sim.model.units import NS_PER_S
+
+NAME = "info"
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register ``info BAG [--json]`` on the subparsers ``sub``."""
+    parser = sub.add_parser(NAME, help="what is in a bag (like ros2 bag info)",
+                            description="what is in an MCAP bag: size, duration, start and end, "
+                                        "per-topic type, count and QoS, the run's parameters",
+                            epilog=EXAMPLES[NAME],
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("bag", help="the .mcap file")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    return parser
 
 
 def _iso(ns: int) -> str:
-    t = datetime.fromtimestamp(ns // 1_000_000_000, tz=timezone.utc)
-    return t.strftime("%Y-%m-%dT%H:%M:%S") + f".{ns % 1_000_000_000:09d}Z"
+    t = datetime.fromtimestamp(ns // NS_PER_S, tz=timezone.utc)
+    return t.strftime("%Y-%m-%dT%H:%M:%S") + f".{ns % NS_PER_S:09d}Z"
 
 
 def _size(n: int) -> str:
@@ -75,15 +91,14 @@ def bag_summary(bag: Bag) -> dict:
     }
 
 
-def cmd_info(path: str, as_json: bool) -> int:
-    """Print the bag's description; a bad bag: one line on stderr and exit code 2."""
+def main(args: argparse.Namespace) -> int:
+    """Print the description of the bag ``args.bag``; a bad bag: one line on stderr, exit 2."""
     try:
-        bag = open_bag(path)
+        bag = open_bag(args.bag)
     except BagError as exc:
-        sys.stderr.write(f"biped-walk info: error: {exc}\n")
-        return 2
+        return usage_error(exc, "biped-walk info")
     s = bag_summary(bag)
-    if as_json:
+    if args.json:
         print(json.dumps(s, indent=2))
         return 0
     rows = [

@@ -1,44 +1,55 @@
 """``biped-walk replay BAG``: play a bag back on live topics (like ``ros2 bag play``), or check a
-controller against it (``--check-controller``)."""
+controller against it (``--check-controller``).
+
+Importing this module imports no rclpy: :func:`main` (and the ``--remap`` check) import the
+player when the command runs.
+"""
 from __future__ import annotations
 
 import argparse
 import json
 import sys
 
+from biped_sim.app.check_controller import check_controller, format_check
+from biped_sim.app.cli.common import add_param_flags, domain_id_type, table_args, usage_error
 from biped_sim.app.cliutil import domain_from_env, number
-from biped_sim.app.replay import (DEFAULT_CLOCK_HZ, EXAMPLES, Controls, ReplayError, ReplayOptions,
-                                  check_controller, check_remap, format_check, format_report,
-                                  replay)
+from biped_sim.app.replay import format_report, replay
 from biped_sim.bag.format import BagError
 from biped_sim.model.params import range_text, spec
 
+NAME = "replay"
+PROG = "biped-walk replay"
+DEFAULT_CLOCK_HZ = 40.0          # rosbag2's --clock default
 
-def _positive(name: str):
-    return number(float, 0.0, low_open=True)
+EXAMPLES = """examples:
+  biped-walk replay bags/walk.mcap                       # as recorded, in real time
+  biped-walk replay bags/walk.mcap --rate 0.1 --topics joint_states walker_markers --loop
+  biped-walk replay bags/walk.mcap --remap joint_states:=/replayed/joint_states
+  biped-walk replay bags/walk.mcap --start-paused        # then: kill -USR1 PID (or Enter)
+  biped-walk replay bags/walk.mcap --clock 100 --exclude-topics diagnostics
+  biped-walk replay bags/walk.mcap --check-controller              # same commands? exit 0/1
+  biped-walk replay bags/cubic.mcap --check-controller --law measured --json"""
 
-
+_positive = number(float, 0.0, low_open=True)
 _nonneg = number(float, 0.0)
 _count = number(int, 0)
 
+# flags that only make sense when playing (refused with --check-controller)
+_PLAYBACK_ONLY = ("topics", "exclude_topics", "remap", "loop", "playback_duration",
+                  "clock", "start_paused")
+
 
 def _remap(text: str) -> str:
+    from biped_sim.ros.player import ReplayError, check_remap    # rclpy: only with --remap
     try:
         return check_remap(text)
     except ReplayError as exc:
         raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[1]) from None
 
 
-def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
-    """The ``replay`` subcommand on the ``biped-walk`` subparsers."""
-    help_ = ("play a bag back on live topics (like ros2 bag play), or check a controller "
-             "against it (--check-controller)")
-    p = sub.add_parser("replay", help=help_, description=help_ + ". Pause control: SIGUSR1 "
-                       "(kill -USR1 PID) or Enter on a terminal toggles pause/resume.",
-                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", help="the .mcap file")
+def _add_playback_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("playback (ros2 bag play)")
-    g.add_argument("--rate", type=_positive("rate"), default=1.0,
+    g.add_argument("--rate", type=_positive, default=1.0,
                    help="speed factor on the recorded timing (default 1)")
     g.add_argument("--topics", nargs="+", metavar="T", default=None,
                    help="play only these topics")
@@ -49,11 +60,11 @@ def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
     g.add_argument("--loop", action="store_true", help="play again and again until stopped")
     g.add_argument("--start-offset", type=_nonneg, default=0.0, metavar="S",
                    help="start S bag seconds after the bag's start")
-    g.add_argument("--playback-duration", type=_positive("playback-duration"), default=None,
+    g.add_argument("--playback-duration", type=_positive, default=None,
                    metavar="D", help="play only D bag seconds (from the start offset)")
     g.add_argument("--delay", type=_nonneg, default=0.0, metavar="D",
                    help="wait D wall seconds before each pass")
-    g.add_argument("--clock", nargs="?", const=DEFAULT_CLOCK_HZ, type=_positive("clock"),
+    g.add_argument("--clock", nargs="?", const=DEFAULT_CLOCK_HZ, type=_positive,
                    default=None, metavar="HZ",
                    help="publish /clock from the bag's time at HZ (default 40); the recorded "
                         "/clock is then not played (put BAG before --clock)")
@@ -66,11 +77,22 @@ def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
     g.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress line on stderr (default: when stderr is a terminal)")
     g.add_argument("--json", action="store_true", help="print the report as JSON")
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Register ``biped-walk replay BAG [flags]`` on the subparsers ``sub``."""
+    help_ = ("play a bag back on live topics (like ros2 bag play), or check a controller "
+             "against it (--check-controller)")
+    p = sub.add_parser(NAME, help=help_, description=help_ + ". Pause control: SIGUSR1 "
+                       "(kill -USR1 PID) or Enter on a terminal toggles pause/resume.",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", help="the .mcap file")
+    _add_playback_flags(p)
     c = p.add_argument_group("controller regression")
     c.add_argument("--check-controller", action="store_true",
                    help="replay the plant side into a live controller in lockstep and compare "
                         "its commands with the recorded ones (exit 0 equal, 1 differ)")
-    c.add_argument("--reply-timeout", type=_positive("reply-timeout"), default=10.0,
+    c.add_argument("--reply-timeout", type=_positive, default=10.0,
                    metavar="S", help="wall seconds to wait for each command (default 10)")
     add_param_flags(p, title="controller parameters (--check-controller; default: the bag's "
                              "biped_walker/parameters record)")
@@ -82,49 +104,53 @@ def add_parser(sub, add_param_flags, domain_id_type) -> argparse.ArgumentParser:
     return p
 
 
-_PLAYBACK_ONLY = ("topics", "exclude_topics", "remap", "loop", "playback_duration",
-                  "clock", "start_paused")
+def _check(args: argparse.Namespace, overrides: dict, domain: int) -> int:
+    from biped_sim.ros.player import Controls, ReplayError
+    given = [f"--{k.replace('_', '-')}" for k in _PLAYBACK_ONLY
+             if getattr(args, k) not in (None, False, [])]
+    if args.rate != 1.0 or args.start_offset or args.delay or args.wait_for_subscribers:
+        given.append("--rate/--start-offset/--delay/--wait-for-subscribers")
+    if given:
+        raise ReplayError(f"{', '.join(given)}: playback options do not apply to "
+                          "--check-controller (it runs in lockstep)")
+    controls = Controls().install()
+    report = check_controller(args.bag, overrides, domain_id=domain,
+                              reply_timeout=args.reply_timeout, controls=controls)
+    print(json.dumps(report.to_json(), indent=2) if args.json else format_check(report))
+    return report.exit_code
 
 
-def cmd_replay(args: argparse.Namespace, table_args) -> int:
-    """Run the ``replay`` subcommand; ``table_args(args)`` gives the given table flags."""
-    prog = "biped-walk replay"
+def _play(args: argparse.Namespace, overrides: dict, domain: int) -> int:
+    from biped_sim.ros.player import Controls, ReplayError, ReplayOptions
+    if overrides:
+        raise ReplayError(f"{', '.join(sorted(overrides))}: controller parameters need "
+                          "--check-controller")
+    opts = ReplayOptions(rate=args.rate, topics=args.topics, exclude_topics=args.exclude_topics,
+                         remap=args.remap, loop=args.loop, start_offset=args.start_offset,
+                         playback_duration=args.playback_duration, delay=args.delay,
+                         clock_hz=args.clock, start_paused=args.start_paused,
+                         wait_for_subscribers=args.wait_for_subscribers,
+                         domain_id=domain, progress=args.progress)
+    controls = Controls().install(stdin_toggle=sys.stdin is not None and sys.stdin.isatty())
+    report = replay(args.bag, opts, controls=controls)
+    print(json.dumps(report.to_json(), indent=2) if args.json else format_report(report))
+    return report.exit_code
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``biped-walk replay``: exit 0, 1 (check: differ), 2 (bad input), 130/143 (signal)."""
     try:
         domain = domain_from_env() if args.domain_id is None else args.domain_id
     except ValueError as exc:
-        sys.stderr.write(f"{prog}: error: {exc}\n")
-        return 2
+        return usage_error(exc, PROG)
+    from biped_sim.ros.player import ReplayError
     overrides = dict(table_args(args))
     if args.integrator_step is not None:
         overrides["integrator_step"] = args.integrator_step
     try:
         if args.check_controller:
-            given = [f"--{k.replace('_', '-')}" for k in _PLAYBACK_ONLY
-                     if getattr(args, k) not in (None, False, [])]
-            if args.rate != 1.0 or args.start_offset or args.delay or args.wait_for_subscribers:
-                given.append("--rate/--start-offset/--delay/--wait-for-subscribers")
-            if given:
-                raise ReplayError(f"{', '.join(given)}: playback options do not apply to "
-                                  "--check-controller (it runs in lockstep)")
-            controls = Controls().install()
-            report = check_controller(args.bag, overrides, domain_id=domain,
-                                      reply_timeout=args.reply_timeout, controls=controls)
-            print(json.dumps(report.to_json(), indent=2) if args.json else format_check(report))
-            return report.exit_code
-        if overrides:
-            raise ReplayError(f"{', '.join(sorted(overrides))}: controller parameters need "
-                              "--check-controller")
-        opts = ReplayOptions(rate=args.rate, topics=args.topics,
-                             exclude_topics=args.exclude_topics, remap=args.remap,
-                             loop=args.loop, start_offset=args.start_offset,
-                             playback_duration=args.playback_duration, delay=args.delay,
-                             clock_hz=args.clock, start_paused=args.start_paused,
-                             wait_for_subscribers=args.wait_for_subscribers,
-                             domain_id=domain, progress=args.progress)
-        controls = Controls().install(stdin_toggle=sys.stdin is not None and sys.stdin.isatty())
-        report = replay(args.bag, opts, controls=controls)
+            return _check(args, overrides, domain)
+        return _play(args, overrides, domain)
     except (BagError, ReplayError) as exc:
-        sys.stderr.write(f"{prog}: error: {exc}\n")
-        return 2
-    print(json.dumps(report.to_json(), indent=2) if args.json else format_report(report))
-    return report.exit_code
+        return usage_error(exc, PROG)
+
