@@ -1,36 +1,35 @@
-"""biped_sim.app.replay: ``biped-walk replay`` (ros2 bag play) and ``--check-controller``.
+"""In-process replay: :mod:`biped_sim.ros.player` through :func:`biped_sim.app.replay.replay`,
+and :func:`biped_sim.app.check_controller.check_controller`.
 
 Bags come from the real entrypoint (:func:`biped_sim.app.run.run`). A live subscriber in its own
 rclpy Context on the test's domain receives the replayed serialized bytes (``raw=True``); its
 readers keep every sample (deep history), so it is drained after the replay returns, and the
-replay waits for it (``wait_for_subscribers``) instead of the test sleeping. DDS delivers in
+replay waits for it (``wait_for_subscribers``) instead of the test sleeping. Every other
+synchronisation is a condition waited for with a deadline (:meth:`Listener.wait`: the graph
+showing a publisher, a count of received messages), never a fixed sleep. DDS delivers in
 order per topic (per writer), not across topics: per-topic sequences are compared with the
 bag's, and the cross-topic publish order is checked through ``on_publish``. Timing is measured
-and printed, never asserted. Domain ids 70-89, one per test.
+and printed, never asserted. Domain ids 62, 70-81 and 85-88, one per test; the CLI tests are in
+tests/e2e/test_replay_cli.py.
 """
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
+import threading
 import time
-from pathlib import Path
+from typing import Callable
 
 import pytest
 
+from biped_sim.app.check_controller import check_controller, format_check
+from biped_sim.app.replay import replay
 from biped_sim.bag.format import BagError
+from biped_sim.bag.qos import ROSBAG2_DEFAULT_DEPTH, parse_offered_qos, playback_qos
 from biped_sim.bag.reader import iter_messages, open_bag
 from biped_sim.model.params import RunSettings, WalkerParams
-from biped_sim.app import replay
-from biped_sim.bag.qos import ROSBAG2_DEFAULT_DEPTH, parse_offered_qos, playback_qos
 from biped_sim.model.units import NS_PER_S
+from biped_sim.ros import player
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-EXE = [sys.executable, "-m", "biped_sim.app.cli"]
-ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-           AMENT_PREFIX_PATH=os.environ.get("AMENT_PREFIX_PATH", sys.prefix), PYTHONPATH=ROOT)
+WAIT_S = 10.0          # deadline of every condition a test waits for (wall s)
 
 
 # -- bags from `run` -------------------------------------------------------------------------
@@ -113,14 +112,34 @@ class Listener:
         from rclpy.node import Node
         self.ctx = node_support.init_context([], domain)
         self.node = Node("replay_test_listener", context=self.ctx)
-        self.got: dict[str, list[bytes]] = {t: [] for t in topics}
+        self.got: dict[str, list[bytes]] = {}
         self.order: list[str] = []
         for t, ty in topics.items():
-            d = dict(qos[t], history="keep_all", depth=self.DEPTH)   # as the recorder: no loss
-            self.node.create_subscription(node_support.msg_class(ty), t, self._cb(t), replay.qos_profile(d),
-                                          raw=True)
+            self.subscribe(t, ty, qos[t])
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
+
+    def subscribe(self, topic: str, type_name: str, qos: dict) -> None:
+        """A raw subscription to ``topic`` (also after construction)."""
+        from biped_sim.ros import node_support
+        d = dict(qos, history="keep_all", depth=self.DEPTH)   # as the recorder: no loss
+        self.got[topic] = []
+        self.node.create_subscription(node_support.msg_class(type_name), topic, self._cb(topic),
+                                      player.qos_profile(d), raw=True)
+
+    def wait(self, done: Callable[[], bool], missing: Callable[[], str],
+             timeout: float = WAIT_S) -> None:
+        """Spin until ``done()``; after ``timeout`` s fail with ``missing()`` (what is absent)."""
+        t_end = time.monotonic() + timeout
+        while not done():
+            assert time.monotonic() < t_end, f"not within {timeout:g} s: {missing()}"
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def offered(self, topic: str, node_name: str = player.NODE_NAME) -> list[tuple[str, str]]:
+        """(reliability, durability) of each publisher of ``node_name`` on ``topic`` in this
+        participant's graph."""
+        return [(i.qos_profile.reliability.name, i.qos_profile.durability.name)
+                for i in self.node.get_publishers_info_by_topic(topic) if i.node_name == node_name]
 
     def _cb(self, topic):
         def callback(data):
@@ -162,14 +181,46 @@ def bag_listener(path, domain, topics=None, rename=None) -> Listener:
     return Listener(domain, types, qos)
 
 
-def replay_to(listener: Listener, path, **opts) -> replay.ReplayReport:
+def replay_to(listener: Listener, path, **opts) -> player.ReplayReport:
+    """Replay into ``listener`` (after it is matched on every topic) and wait until it has
+    received as many messages as were published."""
     published: list[tuple[str, int]] = []
-    report = replay.replay(path, replay.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
-                                              progress=False, **opts),
-                       on_publish=lambda t, log, _d: published.append((t, log)))
+    report = replay(path, player.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
+                                               progress=False, **opts),
+                    on_publish=lambda t, log, _d: published.append((t, log)))
     report.published_order = published
     listener.drain(lambda: listener.total >= report.total, timeout=20.0)
     return report
+
+
+class InThread:
+    """``replay(path, opts)`` in a thread, so that a test can watch the live graph meanwhile;
+    ``stop()`` ends it (as SIGINT) and joins it."""
+
+    def __init__(self, path, opts: player.ReplayOptions) -> None:
+        self.controls = player.Controls()
+        self.report = self.error = None
+        self.thread = threading.Thread(target=self._run, args=(path, opts), daemon=True)
+        self.thread.start()
+
+    def _run(self, path, opts) -> None:
+        try:
+            self.report = replay(path, opts, controls=self.controls)
+        except BaseException as exc:   # re-raised in the test's thread by result()
+            self.error = exc
+
+    def result(self, listener: Listener, timeout: float = 60.0) -> player.ReplayReport:
+        """Spin ``listener`` until the replay has returned; its report (or its exception)."""
+        listener.wait(lambda: not self.thread.is_alive(),
+                      lambda: "the replay did not end", timeout=timeout)
+        if self.error is not None:
+            raise self.error
+        return self.report
+
+    def stop(self) -> None:
+        if self.thread.is_alive():
+            self.controls.signal = "SIGINT"
+        self.thread.join(timeout=30.0)
 
 
 def _no_dupes_in_order(order: list[tuple[str, int]], path, topics=None) -> None:
@@ -234,7 +285,7 @@ def test_playback_qos_mixed_offers_and_integer_policies():
 
 def test_pacer_maps_bag_time_to_wall_time_with_pauses():
     now = [100.0]
-    p = replay.Pacer(rate=10.0, clock=lambda: now[0])
+    p = player.Pacer(rate=10.0, clock=lambda: now[0])
     p.start(5 * NS_PER_S)
     assert p.wall_for(6 * NS_PER_S) == pytest.approx(100.1), "1 bag s at rate 10 = 0.1 wall s"
     now[0] = 100.05
@@ -267,19 +318,24 @@ def test_replay_delivers_every_message_with_identical_bytes(short_bag, rate, dom
 
 
 def test_replay_offers_the_recorded_qos(short_bag):
+    """The QoS the player offers, as the listener's graph shows it. The player waits until its
+    publishers have matched the listener's subscriptions (the player's side of discovery); the
+    listener's graph cache may learn of the publishers later, so the first publish on each
+    topic waits (with a deadline) until the player's publisher shows in the listener's graph."""
     domain = 76
     lis = bag_listener(short_bag, domain)
     seen = {}
 
     def look(topic, _log, _data):
         if topic not in seen:
-            infos = lis.node.get_publishers_info_by_topic(topic)
-            seen[topic] = [(i.qos_profile.reliability.name, i.qos_profile.durability.name)
-                           for i in infos if i.node_name == replay.NODE_NAME]
+            lis.wait(lambda: bool(lis.offered(topic)),
+                     lambda: f"{topic}: no publisher of node {player.NODE_NAME} in the "
+                             f"listener's graph (it shows {lis.node.get_publishers_info_by_topic(topic)})")
+            seen[topic] = lis.offered(topic)
     try:
-        replay.replay(short_bag, replay.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
-                                              progress=False, domain_id=domain),
-                  on_publish=look)
+        replay(short_bag, player.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
+                                               progress=False, domain_id=domain),
+               on_publish=look)
     finally:
         lis.close()
     bag = open_bag(short_bag)
@@ -294,7 +350,7 @@ def test_loop_plays_the_bag_twice(short_bag):
     domain = 77
     want = bag_sequences(short_bag)
     n = sum(len(v) for v in want.values())
-    controls = replay.Controls()
+    controls = player.Controls()
     count = [0]
 
     def stop_after_two_passes(_t, _log, _d):
@@ -303,11 +359,12 @@ def test_loop_plays_the_bag_twice(short_bag):
             controls.signal = "SIGINT"
     lis = bag_listener(short_bag, domain)
     try:
-        rep = replay.replay(short_bag, replay.ReplayOptions(loop=True, rate=10.0, wait_for_subscribers=1,
-                                                    wait_timeout=20.0, progress=False,
-                                                    domain_id=domain),
-                        controls=controls, on_publish=stop_after_two_passes)
-        lis.drain(lambda: lis.total >= 2 * n)
+        rep = replay(short_bag, player.ReplayOptions(loop=True, rate=10.0, wait_for_subscribers=1,
+                                                     wait_timeout=20.0, progress=False,
+                                                     domain_id=domain),
+                     controls=controls, on_publish=stop_after_two_passes)
+        lis.wait(lambda: lis.total >= 2 * n,
+                 lambda: f"{lis.total} of {2 * n} messages of two passes received", timeout=20.0)
     finally:
         lis.close()
     assert rep.published == {t: 2 * len(v) for t, v in want.items()}, rep.published
@@ -354,9 +411,9 @@ def test_start_offset_and_playback_duration_play_the_window(short_bag):
     n = len(logs)            # the window: the middle half of the messages
     s, d = (logs[n // 4] - bag.start_ns) / 1e9, (logs[3 * n // 4] - logs[n // 4]) / 1e9
     order = []
-    rep = replay.replay(short_bag, replay.ReplayOptions(rate=10.0, start_offset=s, playback_duration=d,
-                                                progress=False, domain_id=80),
-                    on_publish=lambda t, log, _d: order.append((t, log)))
+    rep = replay(short_bag, player.ReplayOptions(rate=10.0, start_offset=s, playback_duration=d,
+                                                 progress=False, domain_id=80),
+                 on_publish=lambda t, log, _d: order.append((t, log)))
     lo = bag.start_ns + int(round(s * 1e9))
     hi = lo + int(round(d * 1e9))
     want = [(t, log) for t, _ty, log, _p, _d in iter_messages(bag) if lo <= log <= hi]
@@ -364,126 +421,70 @@ def test_start_offset_and_playback_duration_play_the_window(short_bag):
     assert rep.bag_window_s == pytest.approx(d, abs=1e-9)
 
 
-def test_clock_publishes_bag_time_instead_of_the_recorded_clock(short_bag):
-    domain = 81
-    bag = open_bag(short_bag)
+def clock_replay(path, domain: int, **opts) -> tuple[list[int], list[int], player.ReplayReport]:
+    """A ``--clock`` replay of ``joint_states`` watched on ``/clock`` from the start.
+
+    The listener subscribes to ``/clock`` only, so the player stays in its wait for a
+    ``joint_states`` subscriber; once 3 clocks have arrived (all sent while the player was
+    waiting), ``joint_states`` is subscribed and the replay runs to its end. Returns the clock
+    stamps received while waiting, all clock stamps received, and the report.
+    """
     from biped_sim.ros import node_support
-    lis = bag_listener(short_bag, domain, topics=["/clock", "/joint_states"])
-    try:
-        rep = replay.replay(short_bag, replay.ReplayOptions(rate=0.2, clock_hz=200.0, progress=False,
-                                                    wait_for_subscribers=1, wait_timeout=20.0,
-                                                    domain_id=domain,
-                                                    topics=["joint_states"]))
-        lis.drain(timeout=2.0, quiet=0.3)
-    finally:
-        lis.close()
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
-    stamps = [node_support.stamp_ns(deserialize_message(b, Clock).clock) for b in lis.got["/clock"]]
+    bag = open_bag(path)
+    lis = bag_listener(path, domain, topics=["/clock"])
+    run = InThread(path, player.ReplayOptions(topics=["joint_states"], wait_for_subscribers=1,
+                                              wait_timeout=30.0, progress=False,
+                                              domain_id=domain, **opts))
+    try:
+        lis.wait(lambda: len(lis.got["/clock"]) >= 3,
+                 lambda: f"{len(lis.got['/clock'])} of 3 /clock messages while the player waits")
+        waiting = list(lis.got["/clock"])
+        lis.subscribe("/joint_states", bag.topics["/joint_states"].type,
+                      playback_qos("/joint_states", bag.topics["/joint_states"].qos)[0])
+        rep = run.result(lis)
+        n_js = rep.published["/joint_states"]
+        lis.wait(lambda: len(lis.got["/joint_states"]) >= n_js,
+                 lambda: f"{len(lis.got['/joint_states'])} of {n_js} joint_states received")
+        lis.drain(lambda: len(lis.got["/clock"]) >= rep.clock_published, timeout=2.0)
+    finally:
+        run.stop()
+        lis.close()
+
+    def stamps(data: list[bytes]) -> list[int]:
+        return [node_support.stamp_ns(deserialize_message(b, Clock).clock) for b in data]
+    return stamps(waiting), stamps(lis.got["/clock"]), rep
+
+
+def test_clock_publishes_bag_time_instead_of_the_recorded_clock(short_bag):
+    bag = open_bag(short_bag)
+    waiting, stamps, rep = clock_replay(short_bag, 81, rate=0.2, clock_hz=200.0)
     assert "/clock" not in rep.published and rep.clock_published >= 2, rep
     assert len(stamps) >= 2, f"only {len(stamps)} /clock messages received"
     assert stamps == sorted(stamps), "the player's clock went backwards"
-    assert all(bag.start_ns <= s <= bag.end_ns + 10**9 for s in stamps), \
-        f"/clock not in the bag's time: {stamps[:3]} vs start {bag.start_ns}"
+    assert all(bag.start_ns <= s <= bag.end_ns for s in stamps), \
+        f"/clock not in the bag's time: {stamps[:3]}... vs [{bag.start_ns}, {bag.end_ns}]"
+    assert set(waiting) == {bag.start_ns}, \
+        f"/clock while waiting for subscribers: {waiting[:3]}, not the bag's start {bag.start_ns}"
+    assert stamps[-1] > bag.start_ns, "the player's clock never advanced"
 
 
-def _replay_proc(args, domain):
-    return subprocess.Popen(EXE + ["replay", *args, "--domain-id", str(domain)], env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def test_cli_start_paused_resumes_on_sigusr1(short_bag):
-    domain = 82
-    lis = bag_listener(short_bag, domain)
-    proc = _replay_proc([short_bag, "--start-paused", "--wait-for-subscribers", "1",
-                         "--rate", "10"], domain)
-    try:
-        lis.drain(timeout=3.0, quiet=3.0)       # an observation window, not synchronisation
-        held = lis.total
-        proc.send_signal(signal.SIGUSR1)
-        want = bag_sequences(short_bag)
-        lis.drain(lambda: lis.total >= sum(len(v) for v in want.values()))
-        out, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        lis.close()
-    assert held == 0, f"{held} messages arrived while paused"
-    assert proc.returncode == 0, err
-    for t, seq in want.items():
-        if t == "/clock" and playback_qos(t, open_bag(short_bag).topics[t].qos)[0][
-                "reliability"] == "best_effort":     # between processes: may drop under load
-            got = set(lis.got[t])
-            kept = [m for m in seq if any(m + bytes(k) in got for k in range(4))]
-            assert len(kept) == len(lis.got[t]) and kept, f"/clock: not a subsequence of the bag"
-            continue
-        assert unpadded(lis.got[t], seq) == seq, f"{t} after resume"
-
-
-@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
-                         ids=["SIGINT", "SIGTERM"])
-def test_cli_signal_ends_a_loop_cleanly(short_bag, sig, code):
-    domain = 83 if sig == signal.SIGINT else 60
-    lis = bag_listener(short_bag, domain, topics=["/joint_states"])
-    proc = _replay_proc([short_bag, "--loop", "--topics", "joint_states",
-                         "--wait-for-subscribers", "1", "--json"], domain)
-    try:
-        lis.drain(lambda: lis.total >= 10)
-        proc.send_signal(sig)
-        out, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        lis.close()
-    assert proc.returncode == code, err
-    rep = json.loads(out)
-    assert rep["state"] == "stopped" and rep["signal"] == sig.name, rep
-    assert "Traceback" not in err, err
-
-
-def test_cli_progress_line_and_summary(short_bag):
-    r = subprocess.run(EXE + ["replay", short_bag, "--rate", "10", "--progress",
-                              "--domain-id", "61"], env=ENV, capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert "replay [" in r.stderr and "\x1b[K" in r.stderr, f"no progress line: {r.stderr!r}"
-    n = open_bag(short_bag).message_count
-    assert r.stdout.startswith(f"replay: done: {n} messages"), r.stdout
-
-
-# -- bad inputs ------------------------------------------------------------------------------
-def _bad_inputs(tmp):
-    notmcap = os.path.join(tmp, "x.mcap")
-    with open(notmcap, "w") as f:
-        f.write("hello")
-    return [
-        ("missing", [os.path.join(tmp, "nope.mcap")], "no such file"),
-        ("not_mcap", [notmcap], "not an MCAP file"),
-        ("rate_zero", ["{bag}", "--rate", "0"], "--rate"),
-        ("rate_text", ["{bag}", "--rate", "fast"], "--rate"),
-        ("unknown_topic", ["{bag}", "--topics", "/nope"], "no such topic"),
-        ("remap_form", ["{bag}", "--remap", "joint_states"], "FROM:=TO"),
-        ("offset_beyond", ["{bag}", "--start-offset", "1000"], "beyond"),
-        ("clock_twice", ["{bag}", "--clock", "--topics", "/clock"], "--clock"),
-        ("check_with_loop", ["{bag}", "--check-controller", "--loop"], "do not apply"),
-        ("law_choice", ["{bag}", "--check-controller", "--law", "magic"], "--law"),
-        ("bad_gain", ["{bag}", "--check-controller", "--a", "-1"], "impulse_gain_a"),
-        ("params_without_check", ["{bag}", "--a", "100"], "--check-controller"),
-        ("domain", ["{bag}", "--domain-id", "999"], "domain"),
-    ]
-
-
-@pytest.mark.parametrize("case", range(13), ids=[c[0] for c in _bad_inputs("/tmp")])
-def test_bad_inputs_exit_2_with_one_line(short_bag, tmp_path, case):
-    name, args, needle = _bad_inputs(str(tmp_path))[case]
-    args = [a.replace("{bag}", short_bag) for a in args]
-    if "--domain-id" not in args:
-        args += ["--domain-id", "84"]
-    r = subprocess.run(EXE + ["replay", *args], env=ENV, capture_output=True, text=True,
-                       timeout=60)
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2, f"{name}: exit {r.returncode}, stderr {r.stderr!r}"
-    assert len(lines) == 1 and needle in lines[0], f"{name}: {r.stderr!r}"
+def test_clock_stays_in_the_window_of_a_start_offset(short_bag):
+    """With --start-offset and --playback-duration the clock is inside the played window."""
+    bag = open_bag(short_bag)
+    logs = sorted(log for _t, _ty, log, _p, _d in iter_messages(bag, ["/joint_states"]))
+    n = len(logs)            # the window: the middle half of the joint_states messages
+    offset = (logs[n // 4] - bag.start_ns) / NS_PER_S
+    duration = (logs[3 * n // 4] - logs[n // 4]) / NS_PER_S
+    lo = bag.start_ns + int(round(offset * NS_PER_S))
+    hi = lo + int(round(duration * NS_PER_S))
+    waiting, stamps, rep = clock_replay(short_bag, 62, rate=0.5, clock_hz=200.0,
+                                        start_offset=offset, playback_duration=duration)
+    assert set(waiting) == {lo}, f"/clock while waiting: {waiting[:3]}, not the window's start {lo}"
+    assert stamps == sorted(stamps) and all(lo <= s <= hi for s in stamps), \
+        f"/clock outside the window [{lo}, {hi}]: {[s for s in stamps if not lo <= s <= hi][:3]}"
+    assert rep.published["/joint_states"] > 0, rep
 
 
 # -- controller regression -------------------------------------------------------------------
@@ -492,48 +493,20 @@ def test_bad_inputs_exit_2_with_one_line(short_bag, tmp_path, case):
                          ids=["linear_exact", "paper_falls", "cubic_exact"])
 def test_check_controller_reproduces_the_recorded_commands(request, which, domain):
     path = request.getfixturevalue(which)
-    rep = replay.check_controller(path, {}, domain_id=domain)
+    rep = check_controller(path, {}, domain_id=domain)
     n_start = sum(1 for t, _ty, _l, _p, d in iter_messages(open_bag(path))
                   if t == "/hip_torque_cmd")
-    assert rep.state == "equal" and rep.differences == 0, replay.format_check(rep)
-    assert rep.torque_checked == n_start and rep.impulse_checked >= 1, replay.format_check(rep)
+    assert rep.state == "equal" and rep.differences == 0, format_check(rep)
+    assert rep.torque_checked == n_start and rep.impulse_checked >= 1, format_check(rep)
     assert rep.parameter_source["torque_law"] == "bag", rep.parameter_source
 
 
 def test_check_controller_reports_a_different_law(cubic_exact_bag):
-    rep = replay.check_controller(cubic_exact_bag, {"torque_law": "measured"}, domain_id=88)
+    rep = check_controller(cubic_exact_bag, {"torque_law": "measured"}, domain_id=88)
     fd = rep.first_difference
-    assert rep.state == "differ" and rep.exit_code == 1, replay.format_check(rep)
+    assert rep.state == "differ" and rep.exit_code == 1, format_check(rep)
     assert fd["step"] == 0 and fd["topic"] == "hip_torque_cmd", fd
     assert fd["recorded"]["value"] != fd["replayed"]["value"], fd
     assert fd["recorded"]["stamp_ns"] == fd["replayed"]["stamp_ns"], fd
 
 
-def test_cli_check_controller_exit_codes_and_json(linear_exact_bag):
-    same = subprocess.run(EXE + ["replay", linear_exact_bag, "--check-controller",
-                                 "--domain-id", "89", "--json"],
-                          env=ENV, capture_output=True, text=True, timeout=120)
-    assert same.returncode == 0, same.stdout + same.stderr
-    assert json.loads(same.stdout)["equal"] is True
-    diff = subprocess.run(EXE + ["replay", linear_exact_bag, "--check-controller", "--a", "118",
-                                 "--domain-id", "89"],
-                          env=ENV, capture_output=True, text=True, timeout=120)
-    assert diff.returncode == 1, diff.stdout + diff.stderr
-    assert "first difference: step 0 heel_impulse_cmd" in diff.stdout, diff.stdout
-    assert "impulse_gain_a=118" in diff.stdout, diff.stdout
-
-
-REFERENCE_BAGS = sorted((Path(__file__).resolve().parents[2] / "bags").glob("*.mcap"))
-
-
-@pytest.mark.parametrize("bag", REFERENCE_BAGS, ids=[b.name for b in REFERENCE_BAGS])
-def test_controller_regression_on_the_reference_bags(bag):
-    """The committed bags of bags/: a live controller issues exactly the recorded commands."""
-    i = REFERENCE_BAGS.index(bag)
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    r = subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "replay", str(bag),
-                        "--check-controller", "--json", "--domain-id", str(105 + i)],
-                       capture_output=True, text=True, env=env, timeout=120)
-    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
-    rep = json.loads(r.stdout)
-    assert rep["equal"] is True and rep["torque_checked"] >= rep["steps"] - 1 > 0, rep
