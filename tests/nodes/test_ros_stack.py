@@ -1,19 +1,13 @@
-"""The ROS 2 stack over pub/sub: nodes in one process, --processes, faults, bags.
+"""The ROS 2 stack over pub/sub, in this process: the nodes, faults, bags.
 
-Tier 2 and 3 of the test plan: nodes on a private Context and domain id (each test its own),
-and the real entrypoint in subprocesses. Reference values come from the core's reference
-walker (biped_sim.model.hybrid.walk), which needs no middleware.
+Tier 2 of the test plan: nodes on a private Context and domain id (each test its own: 10-18,
+20-23, 37, 38). Reference values come from the core's reference walker
+(biped_sim.model.hybrid.walk), which needs no middleware. The real entrypoint in subprocesses
+(``--processes``, signals, the console scripts) is tier 3, in tests/e2e/.
 """
 from __future__ import annotations
 
 import json
-import math
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,16 +16,14 @@ from biped_sim.bag.reader import iter_messages, open_bag
 from biped_sim.bag import contract
 from biped_sim.model import hybrid
 from biped_sim.model.params import RunSettings, WalkerParams
-from biped_sim.model.units import Units
+from biped_sim.bag.walk import rebuild_walk
 from biped_controller import laws
 
-import rclpy  # noqa: E402  (conftest sets the environment)
-from rclpy.serialization import deserialize_message  # noqa: E402
+import rclpy
 
 from biped_sim.ros import node_support
 from biped_sim.app.run import run
 
-ROOT = Path(__file__).resolve().parents[2]
 ROUND_TRIP = 1e-12    # SI <-> normalised conversions at the node boundary cost a few ulps
 
 
@@ -39,27 +31,11 @@ def _stop():
     return node_support.StopFlag()            # not installed: pytest keeps its own SIGINT handling
 
 
-def read_bag(path):
-    """Per-topic lists of (log_ns, decoded message) from a bag, via our streaming reader."""
-    bag = open_bag(path)
-    out: dict[str, list] = {}
-    classes = {}
-    for topic, type_name, log, pub, data in iter_messages(bag):
-        cls = classes.setdefault(type_name, node_support.msg_class(type_name))
-        out.setdefault(topic, []).append(deserialize_message(data, cls))
-    return bag, out
-
-
-def stride_from_bag(path, params):
-    """x_k, u_k, p_k, tau_k (normalised) from the raw topics of a bag."""
-    units = Units.of(params)
-    _, msgs = read_bag(path)
-    starts = [m for m in msgs.get("/joint_states", []) if len(m.effort) == 0]
-    x = np.array([units.state_model(m.position, m.velocity)[1] for m in starts])
-    u = np.array([units.u_from_torque(m.effort[0]) for m in msgs.get("/hip_torque_cmd", [])])
-    p = np.array([units.p_from_impulse(m.vector.x) for m in msgs.get("/heel_impulse_cmd", [])])
-    strikes = [node_support.stamp_ns(m.header.stamp) for m in msgs.get("/heel_strike", [])]
-    return x, u, p, strikes, msgs
+def stride_from_bag(path):
+    """x_k, u_k, p_k (normalised) and strike stamps (ns) from the raw topics of a bag, rebuilt
+    by the package's one reconstruction (:func:`biped_sim.bag.walk.rebuild_walk`)."""
+    w = rebuild_walk(path)
+    return w.starts[:, 1], w.torque_u, w.impulse_p, list(w.strike_ns)
 
 
 def reference(params, steps):
@@ -83,7 +59,7 @@ def test_ros_walk_equals_reference_walker(tmp_path, plant, law):
     ref = reference(params, steps)
     assert rep.steps_walked == ref.steps_walked, (rep.message, ref.fall_reason)
     assert (rep.state == "fell") == ref.fell, (rep.state, ref.fall_reason)
-    x, u, p, strikes, msgs = stride_from_bag(path, params)
+    x, u, p, strikes = stride_from_bag(path)
     n = ref.steps_walked
     # a step start is published for every step begun: n + 1 after a fall, n after a full walk
     assert len(x) == (n + 1 if ref.fell else n), (len(x), n)
@@ -184,183 +160,7 @@ def test_live_parameter_updates_are_validated():
         rclpy.try_shutdown(context=ctx)
 
 
-def _env(domain: int) -> dict:
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-
-
-@pytest.mark.parametrize("module,arg,needle", [
-    ("biped_sim.ros.simulator_node", "hip_mass:=-1.0", "hip_mass"),
-    ("biped_sim.ros.simulator_node", "plant:=quadratic", "plant"),
-    ("biped_sim.ros.simulator_node", "steps:=1.5", "steps"),
-    ("biped_controller.controller_node", "impulse_gain_a:=-3", "impulse_gain_a"),
-    ("biped_controller.controller_node", "torque_law:=magic", "torque_law"),
-])
-def test_bad_node_parameter_is_one_line_exit_2(module, arg, needle):
-    r = subprocess.run([sys.executable, "-m", module, "--ros-args", "-p", arg],
-                       capture_output=True, text=True, env=_env(24), timeout=60)
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
-
-
-def test_bad_run_flags_are_one_line_exit_2(tmp_path):
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("/**:\n  ros__parameters:\n    impulse_gain_b: 3\n")
-    for args, needle in ([["--steps", "-4"], "steps"], [["--publish-rate", "0"], "publish_rate"],
-                         [["--params-file", str(bad)], "impulse_gain_b"],
-                         [["--params-file", str(tmp_path / "none.yaml")], "none.yaml"],
-                         [["--bag", str(tmp_path)], "directory"],
-                         [["--domain-id", "999"], "999"]):
-        r = subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "run", *args],
-                           capture_output=True, text=True, env=_env(25), timeout=60)
-        assert r.returncode == 2, (args, r.returncode, r.stderr)
-        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-        assert len(lines) == 1 and needle in lines[0], (args, r.stderr)
-
-
-# -- the entrypoint in subprocesses ----------------------------------------------------------
-def _run_cli(args, domain, timeout=120):
-    return subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "run", "--json",
-                           "--domain-id", str(domain), *args],
-                          capture_output=True, text=True, env=_env(domain), timeout=timeout)
-
-
-def _assert_complete_bag(path, steps):
-    bag = open_bag(path)
-    assert not bag.recovered, bag.recovery_note
-    run_meta = bag.metadata.get("biped_walker/run", {})
-    assert run_meta.get("state") == "done", run_meta
-    n_summary = bag.topics["/step_summary"].count
-    assert n_summary == steps, (n_summary, steps)
-    for topic, info in bag.topics.items():
-        key = "published " + topic.lstrip("/") if topic != "/clock" else "published /clock"
-        if key in run_meta:
-            assert int(run_meta[key]) == info.count, (topic, run_meta[key], info.count)
-    return bag
-
-
-@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
-def test_run_leaves_a_complete_bag(tmp_path, processes):
-    path = tmp_path / "x.mcap"
-    args = ["--steps", "50", "--bag", str(path), "--law", "exact"] + (["--processes"] if processes else [])
-    r = _run_cli(args, 26 + int(processes))
-    assert r.returncode == 0, r.stderr
-    rep = json.loads(r.stdout)
-    assert rep["state"] == "done" and rep["steps_walked"] == 50, rep
-    bag = _assert_complete_bag(str(path), 50)
-    ref = reference(WalkerParams(torque_law="exact"), 50)
-    x, *_ = stride_from_bag(str(path), WalkerParams())
-    np.testing.assert_allclose(x, ref.x[:50], rtol=0, atol=ROUND_TRIP, err_msg="x_k")
-    assert bag.topics["/hip_torque_cmd"].count == 50, bag.topics["/hip_torque_cmd"]
-    assert bag.topics["/heel_impulse_cmd"].count == 50
-
-
-def test_two_runs_at_once_do_not_interfere(tmp_path):
-    procs = []
-    for i, a in enumerate((117.0, 118.5)):
-        path = tmp_path / f"r{i}.mcap"
-        procs.append((a, path, subprocess.Popen(
-            [sys.executable, "-m", "biped_sim.app.cli", "run", "--json", "--domain-id", str(28 + i),
-             "--steps", "40", "--law", "exact", "--a", str(a), "--bag", str(path)],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(28 + i))))
-    for a, path, pr in procs:
-        out, err = pr.communicate(timeout=120)
-        assert pr.returncode == 0, err
-        _assert_complete_bag(str(path), 40)
-        params = WalkerParams(torque_law="exact", impulse_gain_a=a)
-        x, *_ = stride_from_bag(str(path), params)
-        np.testing.assert_allclose(x, reference(params, 40).x[:40], rtol=0, atol=ROUND_TRIP,
-                                   err_msg=f"run with a={a} heard the other run")
-
-
 # -- faults -----------------------------------------------------------------------------------
-def _wait_for_file(path, min_bytes, timeout=60.0):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if path.exists() and path.stat().st_size >= min_bytes:
-            return True
-        time.sleep(0.05)
-    return False
-
-
-@pytest.mark.parametrize("sig,processes", [(signal.SIGINT, False), (signal.SIGTERM, False),
-                                           (signal.SIGINT, True), (signal.SIGTERM, True)],
-                         ids=["SIGINT", "SIGTERM", "SIGINT-processes", "SIGTERM-processes"])
-def test_signal_to_run_finalizes_the_bag(tmp_path, sig, processes):
-    path = tmp_path / "long.mcap"
-    domain = 30 + 2 * int(processes) + int(sig == signal.SIGTERM)
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.app.cli", "run", "--json",
-                           "--domain-id", str(domain), "--steps", "1000000", "--law", "exact",
-                           "--real-time", "20", "--bag", str(path)]
-                          + (["--processes"] if processes else []),
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(domain))
-    try:
-        assert _wait_for_file(path, 200_000), "the run did not start recording"
-        pr.send_signal(sig)
-        out, err = pr.communicate(timeout=30)
-    finally:
-        if pr.poll() is None:
-            pr.kill()
-    assert pr.returncode == (130 if sig == signal.SIGINT else 143), (pr.returncode, err)
-    rep = json.loads(out)
-    assert rep["state"] == "stopped", rep
-    bag = open_bag(str(path))
-    assert not bag.recovered, bag.recovery_note
-    assert bag.metadata["biped_walker/run"]["state"] == "stopped", bag.metadata["biped_walker/run"]
-    assert bag.topics["/step_summary"].count == rep["steps_walked"], rep
-
-
-def _signal_a_child(tmp_path, domain, module, sig, extra=()):
-    """A long --processes run; ``sig`` to its child ``module`` once it records; its report."""
-    path = tmp_path / "child.mcap"
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.app.cli", "run", "--json", "--processes",
-                           "--domain-id", str(domain), "--steps", "1000000", "--real-time", "20",
-                           "--law", "exact", "--bag", str(path), *extra],
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(domain))
-    try:
-        assert _wait_for_file(path, 100_000), "the run did not start recording"
-        children = subprocess.run(["pgrep", "-f", module, "-P", str(pr.pid)],
-                                  capture_output=True, text=True).stdout.split()
-        assert children, f"no {module} child process"
-        os.kill(int(children[0]), sig)
-        out, err = pr.communicate(timeout=60)
-    finally:
-        if pr.poll() is None:
-            pr.kill()
-    return pr.returncode, json.loads(out), open_bag(str(path))
-
-
-def test_sigterm_to_the_simulator_process_ends_the_run(tmp_path):
-    """SIGTERM to a node process (the simulator child of a --processes run)."""
-    code, rep, bag = _signal_a_child(tmp_path, 34, "biped_sim.ros.simulator_node", signal.SIGTERM)
-    assert rep["state"] == "stopped" and "SIGTERM" in rep["message"], rep
-    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
-
-
-def test_sigterm_to_the_controller_process_ends_the_run(tmp_path):
-    code, rep, bag = _signal_a_child(tmp_path, 19, "biped_controller.controller_node",
-                                     signal.SIGTERM)
-    assert rep["state"] == "stopped" and "biped_controller stopped (stopped by SIGTERM)" in rep["message"], rep
-    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
-
-
-def test_controller_that_dies_times_out_and_the_bag_is_finalized(tmp_path):
-    """SIGKILL the controller child: the simulator's command timeout ends the run."""
-    code, rep, bag = _signal_a_child(tmp_path, 35, "biped_controller.controller_node",
-                                     signal.SIGKILL, ("--command-timeout", "1"))
-    assert rep["state"] == "timeout" and "controller died or never came" in rep["message"], rep
-    assert code == 1, code
-    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "timeout"
-
-
-def test_controller_that_never_comes():
-    r = subprocess.run([sys.executable, "-m", "biped_sim.ros.simulator_node", "--ros-args",
-                        "-p", "startup_timeout:=1.0"], capture_output=True, text=True,
-                       env=_env(36), timeout=60)
-    assert r.returncode == 1, (r.returncode, r.stderr)
-    assert "no controller" in r.stderr and "startup_timeout=1 s" in r.stderr, r.stderr
-
-
 def test_a_silent_controller_times_out():
     """A peer that matches the command topics but never answers: command_timeout."""
     from geometry_msgs.msg import Vector3Stamped
@@ -406,62 +206,3 @@ def test_an_exception_in_the_run_still_finalizes_the_bag(tmp_path, monkeypatch):
     assert not bag.recovered, bag.recovery_note
     assert bag.topics["/step_summary"].count == 4, bag.topics["/step_summary"]
     assert "biped_walker/run" in bag.metadata
-
-
-def test_nodes_as_console_scripts(tmp_path):
-    """ros2 run-style: three processes (recorder, controller, simulator) with --ros-args."""
-    bin_dir = Path(sys.executable).parent
-    cfg = str(ROOT / "msg_configs" / "paper_period1.yaml")
-    path = tmp_path / "sa.mcap"
-    env = _env(39)
-    rec = subprocess.Popen([str(bin_dir / "biped-record"), "--bag", str(path), "--params-file", cfg],
-                           env=env, stderr=subprocess.PIPE, text=True)
-    ctl = subprocess.Popen([str(bin_dir / "biped-controller"), "--ros-args", "--params-file", cfg,
-                            "-p", "wait_for:=[biped_recorder]"],
-                           env=env, stderr=subprocess.PIPE, text=True)
-    sim = subprocess.run([str(bin_dir / "biped-sim"), "--ros-args", "--params-file", cfg,
-                          "-p", "steps:=20", "-p", "wait_for:=[biped_recorder]"],
-                         env=env, capture_output=True, text=True, timeout=120)
-    try:
-        assert sim.returncode == 0, sim.stderr
-        assert ctl.wait(timeout=30) == 0, ctl.stderr.read()
-        assert rec.wait(timeout=30) == 0, rec.stderr.read()
-    finally:
-        for p in (rec, ctl):
-            if p.poll() is None:
-                p.kill()
-    bag = _assert_complete_bag(str(path), 20)
-    assert bag.metadata["biped_walker/parameters"]["torque_law"] == "exact"
-    x, *_ = stride_from_bag(str(path), WalkerParams())
-    np.testing.assert_allclose(x, reference(WalkerParams(torque_law="exact"), 20).x[:20], rtol=0,
-                               atol=ROUND_TRIP, err_msg="x_k of the three-process walk")
-
-
-def test_sigkill_during_recording_is_recovered_and_analyze_says_so(tmp_path):
-    """A recorder killed with SIGKILL cannot finalize: the bag is read up to its last chunk."""
-    path = tmp_path / "killed.mcap"
-    pr = subprocess.Popen([sys.executable, "-m", "biped_sim.app.cli", "run", "--domain-id", "9",
-                           "--steps", "1000000", "--law", "exact", "--bag", str(path)],
-                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(9))
-    try:
-        assert _wait_for_file(path, 1_500_000), "no chunk was written"
-    finally:
-        pr.kill()
-        pr.wait()
-    r = subprocess.run([sys.executable, "-m", "biped_sim.app.cli", "analyze", str(path), "--json"],
-                       capture_output=True, text=True, env=_env(9), timeout=120)
-    assert r.returncode == 0, r.stderr
-    rep = json.loads(r.stdout)
-    assert rep["recovered"] is True and rep["recovery_note"], rep.get("recovery_note")
-    assert rep["steps"] > 10, rep["steps"]
-    ref = reference(WalkerParams(torque_law="exact"), rep["steps"])
-    np.testing.assert_allclose(rep["x"][:rep["steps"]], ref.x[:rep["steps"]], rtol=0,
-                               atol=ROUND_TRIP, err_msg="x_k of the recovered part")
-
-
-def test_processes_without_a_bag_reports_the_walk():
-    r = _run_cli(["--steps", "20", "--law", "exact", "--processes"], 8)
-    assert r.returncode == 0, r.stderr
-    rep = json.loads(r.stdout)
-    assert rep["state"] == "done" and rep["steps_walked"] == 20 and rep["bag"] is None, rep
-    assert rep["recorded"]["step_summary"] == 20, rep

@@ -1,0 +1,196 @@
+"""``biped-walk run`` end to end: the real entrypoint in subprocesses, signals and faults.
+
+Tier 3 of the test plan. The runs of this module (``scenarios``) are started together with the
+other e2e runs by the session fixture ``runs`` (tests/e2e/conftest.py, :mod:`e2e_runs`) and
+each test asserts on its own; reference values come from the core's reference walker (no
+middleware). Domain ids: 8, 9, 19, 25-27, 30, 33-35 (one per run).
+"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+
+from biped_sim.bag.reader import open_bag
+from biped_sim.model.params import WalkerParams
+
+from e2e_runs import (EXE, ROUND_TRIP, Proc, Scenario, assert_complete_bag, env,
+                      reference, run_argv, signal_child, step_start_states)
+
+LONG = ["--steps", "1000000", "--law", "exact"]       # a walk that only a signal or fault ends
+# SIGINT and SIGTERM take one path in both modes (one handler records the name; the exit code
+# is 130/143 from it): each signal once, each mode once.
+SIGNALS = [(signal.SIGINT, False), (signal.SIGTERM, True)]
+SIGNAL_IDS = ["SIGINT", "SIGTERM-processes"]
+COMPLETE_A = {"one-process": 117.0, "processes": 118.5}      # two runs at once, two gains
+SIMULATOR = "biped_sim.ros.simulator_node"
+CONTROLLER = "biped_controller.controller_node"
+
+
+def scenarios(tmp) -> list[Scenario]:
+    """Every run of this module (``expect_s``: about how long each takes alone)."""
+    def paced_child(name, domain, module, sig, expect_s, *extra):
+        bag = tmp / f"{name}.mcap"
+        return Scenario(name, [Proc(run_argv(domain, "--processes", *LONG, "--real-time", "20",
+                                             "--bag", str(bag), *extra), domain)],
+                        bag=bag, min_bytes=100_000, action=signal_child(module, sig),
+                        expect_s=expect_s)
+
+    out = [paced_child("controller-killed", 35, CONTROLLER, signal.SIGKILL, 24,
+                       "--command-timeout", "2"),
+           paced_child("simulator-sigterm", 34, SIMULATOR, signal.SIGTERM, 10),
+           paced_child("controller-sigterm", 19, CONTROLLER, signal.SIGTERM, 9)]
+    for (sig, processes), name in zip(SIGNALS, SIGNAL_IDS):
+        domain = 30 + 2 * int(processes) + int(sig == signal.SIGTERM)
+        bag = tmp / f"{name}.mcap"
+        argv = run_argv(domain, *LONG, "--real-time", "20", "--bag", str(bag),
+                        *(["--processes"] if processes else []))
+        out.append(Scenario(name, [Proc(argv, domain)],
+                            bag=bag, min_bytes=200_000, expect_s=10 if processes else 5,
+                            action=lambda pr, sig=sig: pr.send_signal(sig)))
+    out.append(Scenario("complete", [
+        Proc(run_argv(26 + i, "--steps", "50", "--bag", str(tmp / f"complete-{mode}.mcap"),
+                      "--law", "exact", "--a", str(a), *(["--processes"] if i else [])), 26 + i)
+        for i, (mode, a) in enumerate(COMPLETE_A.items())], expect_s=9))
+    out.append(Scenario("processes-no-bag", [Proc(run_argv(8, "--steps", "20", "--law", "exact",
+                                                           "--processes"), 8)], expect_s=8))
+    killed = tmp / "killed.mcap"
+    out.append(Scenario("recorder-sigkill", [Proc([*EXE, "run", "--domain-id", "9", *LONG,
+                                                   "--bag", str(killed)], 9)],
+                        bag=killed, min_bytes=1_500_000, action=lambda pr: pr.kill(), expect_s=5))
+    return out
+
+
+USES = {
+    "test_run_leaves_a_complete_bag": ["complete"],
+    "test_two_runs_at_once_do_not_interfere": ["complete"],
+    "test_processes_without_a_bag_reports_the_walk": ["processes-no-bag"],
+    "test_signal_to_run_finalizes_the_bag": SIGNAL_IDS,
+    "test_sigterm_to_the_simulator_process_ends_the_run": ["simulator-sigterm"],
+    "test_sigterm_to_the_controller_process_ends_the_run": ["controller-sigterm"],
+    "test_controller_that_dies_times_out_and_the_bag_is_finalized": ["controller-killed"],
+    "test_sigkill_during_recording_is_recovered_and_analyze_says_so": ["recorder-sigkill"],
+}
+
+
+# -- finished runs ------------------------------------------------------------------------------
+def _bag_of(r: Proc) -> str:
+    return r.argv[list(r.argv).index("--bag") + 1]
+
+
+@pytest.mark.parametrize("mode", list(COMPLETE_A))
+def test_run_leaves_a_complete_bag(runs, mode):
+    s = runs["complete"].result()
+    i = list(COMPLETE_A).index(mode)
+    r = s.procs[i]
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["state"] == "done" and rep["steps_walked"] == 50, rep
+    path = _bag_of(r)
+    bag = assert_complete_bag(path, 50)
+    params = WalkerParams(torque_law="exact", impulse_gain_a=COMPLETE_A[mode])
+    x = step_start_states(path, params)
+    np.testing.assert_allclose(x, reference(params, 50).x[:50], rtol=0, atol=ROUND_TRIP,
+                               err_msg="x_k")
+    assert bag.topics["/hip_torque_cmd"].count == 50, bag.topics["/hip_torque_cmd"]
+    assert bag.topics["/heel_impulse_cmd"].count == 50
+
+
+def test_two_runs_at_once_do_not_interfere(runs):
+    """Two runs at the same time (one in one process, one in three), two impulse gains."""
+    s = runs["complete"].result()
+    first, second = s.procs
+    assert first.t_start < second.t_end and second.t_start < first.t_end, "runs did not overlap"
+    for (mode, a), r in zip(COMPLETE_A.items(), s.procs):
+        assert r.returncode == 0, r.stderr
+        path = _bag_of(r)
+        assert_complete_bag(path, 50)
+        params = WalkerParams(torque_law="exact", impulse_gain_a=a)
+        np.testing.assert_allclose(step_start_states(path, params), reference(params, 50).x[:50],
+                                   rtol=0, atol=ROUND_TRIP,
+                                   err_msg=f"run with a={a} ({mode}) heard the other run")
+
+
+def test_processes_without_a_bag_reports_the_walk(runs):
+    r = runs["processes-no-bag"].result().proc
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["state"] == "done" and rep["steps_walked"] == 20 and rep["bag"] is None, rep
+    assert rep["recorded"]["step_summary"] == 20, rep
+
+
+def test_bad_run_flags_are_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    impulse_gain_b: 3\n")
+    for args, needle in ([["--steps", "-4"], "steps"], [["--publish-rate", "0"], "publish_rate"],
+                         [["--params-file", str(bad)], "impulse_gain_b"],
+                         [["--params-file", str(tmp_path / "none.yaml")], "none.yaml"],
+                         [["--bag", str(tmp_path)], "directory"],
+                         [["--domain-id", "999"], "999"]):
+        r = subprocess.run([*EXE, "run", *args], capture_output=True, text=True, env=env(25),
+                           timeout=60)
+        assert r.returncode == 2, (args, r.returncode, r.stderr)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and needle in lines[0], (args, r.stderr)
+
+
+# -- signals and faults ---------------------------------------------------------------------------
+def _stopped(s: Scenario):
+    """(exit code, JSON report, bag) of a run that was signalled or lost a node."""
+    r = s.result().proc
+    try:
+        rep = json.loads(r.stdout)
+    except ValueError:
+        raise AssertionError(f"{s.name}: no JSON report (exit {r.returncode}): {r.stderr[-2000:]}")
+    return r.returncode, rep, open_bag(str(s.bag))
+
+
+@pytest.mark.parametrize("sig,processes", SIGNALS, ids=SIGNAL_IDS)
+def test_signal_to_run_finalizes_the_bag(runs, sig, processes):
+    name = SIGNAL_IDS[SIGNALS.index((sig, processes))]
+    code, rep, bag = _stopped(runs[name])
+    assert code == (130 if sig == signal.SIGINT else 143), (code, runs[name].proc.stderr)
+    assert rep["state"] == "stopped", rep
+    assert not bag.recovered, bag.recovery_note
+    assert bag.metadata["biped_walker/run"]["state"] == "stopped", bag.metadata["biped_walker/run"]
+    assert bag.topics["/step_summary"].count == rep["steps_walked"], rep
+
+
+def test_sigterm_to_the_simulator_process_ends_the_run(runs):
+    """SIGTERM to a node process (the simulator child of a --processes run)."""
+    code, rep, bag = _stopped(runs["simulator-sigterm"])
+    assert rep["state"] == "stopped" and "SIGTERM" in rep["message"], rep
+    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
+
+
+def test_sigterm_to_the_controller_process_ends_the_run(runs):
+    code, rep, bag = _stopped(runs["controller-sigterm"])
+    assert rep["state"] == "stopped" and \
+        "biped_controller stopped (stopped by SIGTERM)" in rep["message"], rep
+    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "stopped"
+
+
+def test_controller_that_dies_times_out_and_the_bag_is_finalized(runs):
+    """SIGKILL the controller child: the simulator's command timeout ends the run."""
+    code, rep, bag = _stopped(runs["controller-killed"])
+    assert rep["state"] == "timeout" and "controller died or never came" in rep["message"], rep
+    assert code == 1, code
+    assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "timeout"
+
+
+def test_sigkill_during_recording_is_recovered_and_analyze_says_so(runs):
+    """A recorder killed with SIGKILL cannot finalize: the bag is read up to its last chunk."""
+    s = runs["recorder-sigkill"].result()
+    r = subprocess.run([*EXE, "analyze", str(s.bag), "--json"],
+                       capture_output=True, text=True, env=env(9), timeout=120)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["recovered"] is True and rep["recovery_note"], rep.get("recovery_note")
+    assert rep["steps"] > 10, rep["steps"]
+    ref = reference(WalkerParams(torque_law="exact"), rep["steps"])
+    np.testing.assert_allclose(rep["x"][:rep["steps"]], ref.x[:rep["steps"]], rtol=0,
+                               atol=ROUND_TRIP, err_msg="x_k of the recovered part")
+
