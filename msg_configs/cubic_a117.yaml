@@ -1,5 +1,5 @@
 # The cubic plant (25) at a = 117 (the paper's Figs 11-12) under the exact law.
-# Standard ROS 2 params file: keys are fields of biped_sim.params.WalkerParams and
+# Standard ROS 2 params file: keys are fields of biped_sim.model.params.WalkerParams and
 # RunSettings (units and ranges there). Use: biped-walk run --params-file <this file>
 /**:
   ros__parameters:

@@ -1,6 +1,6 @@
 # (12) used as printed, from the measured start state, on the linear plant: the
 # return map has a multiplier -17.17 and the walker falls at step 13 from round-off.
-# Standard ROS 2 params file: keys are fields of biped_sim.params.WalkerParams and
+# Standard ROS 2 params file: keys are fields of biped_sim.model.params.WalkerParams and
 # RunSettings (units and ranges there). Use: biped-walk run --params-file <this file>
 /**:
   ros__parameters:

@@ -2,7 +2,7 @@
 # torque_law exact: on the nominal gait it equals (12), and it keeps the walker on the gait
 # when the start of each step is measured (the paper's (12) as printed falls at step 13 from
 # round-off: see paper_law_linear.yaml and the README).
-# Standard ROS 2 params file: keys are fields of biped_sim.params.WalkerParams and
+# Standard ROS 2 params file: keys are fields of biped_sim.model.params.WalkerParams and
 # RunSettings (units and ranges there). Use: biped-walk run --params-file <this file>
 /**:
   ros__parameters:

@@ -1,6 +1,6 @@
 # The paper's period-2 scenario, a = 120 > a1 (Figs 9-10). What really happens: x03 =
 # -0.19501 > -x_crit, the stance leg cannot pass midstance; the exact-law walk falls at step 161.
-# Standard ROS 2 params file: keys are fields of biped_sim.params.WalkerParams and
+# Standard ROS 2 params file: keys are fields of biped_sim.model.params.WalkerParams and
 # RunSettings (units and ranges there). Use: biped-walk run --params-file <this file>
 /**:
   ros__parameters:

@@ -17,15 +17,12 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterator, Optional
+from typing import Any, Iterator, Optional
 
 from biped_sim.bag import contract
+from biped_sim.bag.playback import Controls, ReplayError
 from biped_sim.bag.reader import Bag, iter_messages, open_bag
-from biped_sim.bag.walk import recorded_parameters
 from biped_sim.model.params import WalkerParams, check_value, coerce, spec
-
-if TYPE_CHECKING:      # rclpy: only when a check runs
-    from biped_sim.ros.player import Controls
 
 JOINT_STATES = "/" + contract.JOINT_STATES
 HEEL_STRIKE = "/" + contract.HEEL_STRIKE
@@ -54,7 +51,7 @@ class CheckReport:
     @property
     def exit_code(self) -> int:
         if self.signal:
-            return 130 if self.signal == "SIGINT" else 143
+            return contract.signal_exit_code(self.signal)
         return 0 if self.state == "equal" else 1
 
     def to_json(self) -> dict[str, Any]:
@@ -113,7 +110,7 @@ def controller_parameters(bag: Bag, fields, overrides: dict[str, Any],
                           report: CheckReport) -> dict[str, Any]:
     """The controller's parameter values: command line, else the bag's record, else the
     table default (``report.parameter_source`` says which); ReplayError if one is bad."""
-    from biped_sim.ros.player import ReplayError
+    from biped_sim.bag.walk import recorded_parameters   # numpy: only when a check runs
     recorded = recorded_parameters(bag)
     if not recorded:
         report.notes.append("the bag has no biped_walker/parameters record: table defaults")
@@ -141,14 +138,25 @@ class Lockstep:
 
     def __init__(self, ctx, executor, bag: Bag, report: CheckReport, controls: Controls,
                  reply_timeout: float) -> None:
-        from biped_sim.ros import node_support
-        from geometry_msgs.msg import Vector3Stamped
         from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
         self.bag, self.report, self.controls = bag, report, controls
         self.executor, self.reply_timeout = executor, reply_timeout
+        self.recorded: dict[str, Iterator] = {t: iter_messages(bag, ["/" + t]) for t in REPLIES}
+        self.recorded_ended = {t: False for t in REPLIES}
         self.node = Node(DRIVER_NODE, context=ctx)
+        try:                 # the caller only learns of the node once it is complete
+            self._create_endpoints()
+            executor.add_node(self.node)
+        except BaseException:
+            self.node.destroy_node()
+            raise
+
+    def _create_endpoints(self) -> None:
+        """The plant-side publishers and the two reply subscriptions (raw CDR bytes)."""
+        from biped_sim.ros import node_support
+        from geometry_msgs.msg import Vector3Stamped
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
         qos = node_support.qos
         self.pub = {JOINT_STATES: self.node.create_publisher(
                         JointState, contract.JOINT_STATES, qos(contract.JOINT_STATES)),
@@ -166,9 +174,6 @@ class Lockstep:
             self.node.create_subscription(Vector3Stamped, contract.HEEL_IMPULSE_CMD,
                                           lambda m: impulses.append(m),
                                           qos(contract.HEEL_IMPULSE_CMD), raw=True)]
-        self.recorded: dict[str, Iterator] = {t: iter_messages(bag, ["/" + t]) for t in REPLIES}
-        self.recorded_ended = {t: False for t in REPLIES}
-        executor.add_node(self.node)
 
     def discovered(self, discovery_timeout: float) -> bool:
         """Spin until the controller and the driver see each other (False: timeout, stop)."""
@@ -292,16 +297,16 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
     BagError, ReplayError
         Not a readable bag of a run, or a bad controller parameter.
     """
-    from biped_controller.controller_node import FIELDS, ControllerNode
-    from biped_sim.ros import node_support
-    from biped_sim.ros.player import Controls, ReplayError
-    import rclpy
-    from rclpy.parameter import Parameter
     bag = open_bag(path)
     missing = [t for t in PLANT_TOPICS if t not in bag.topics and t != contract.CLOCK]
     if missing:
         raise ReplayError(f"{path}: no {', '.join(missing)} topic: not a bag of `biped-walk run` "
                           "(--check-controller needs the plant side)")
+    # rclpy: only for a readable bag of a run
+    from biped_controller.controller_node import FIELDS, ControllerNode
+    from biped_sim.ros import node_support
+    import rclpy
+    from rclpy.parameter import Parameter
     report = CheckReport(bag=path)
     values = controller_parameters(bag, FIELDS, overrides, report)
     controls = controls if controls is not None else Controls()

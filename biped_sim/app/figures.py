@@ -757,5 +757,3 @@ def make_figures(out: str, steps: int = 300, *, keep_bags: Optional[str] = None,
     return written
 
 
-# -- CLI (``biped-walk figures``: the parser is in biped_sim/cli.py, so that building it stays
-# light; this module imports numpy and scipy) ------------------------------------------------

@@ -1,7 +1,8 @@
 """``biped-walk replay``: play a bag back on live topics, as ``ros2 bag play`` does.
 
-The playing itself (QoS, timing, ``/clock``, pause control) is :mod:`biped_sim.ros.player`;
-this module opens the bag, draws the progress line and formats the report. The controller
+The playing itself (QoS, timing, ``/clock``) is :mod:`biped_sim.ros.player`, its rclpy-free
+parts (options, report, selection, pacing, pause control) :mod:`biped_sim.bag.playback`; this
+module opens the bag, draws the progress line and formats the report. The controller
 regression (``--check-controller``) is :mod:`biped_sim.app.check_controller`.
 
 Options (as ``ros2 bag play``): ``--rate``, ``--topics``/``--exclude-topics`` (names with or
@@ -13,13 +14,11 @@ pass), ``--start-paused``, ``--clock [HZ]`` (default 40 Hz as rosbag2), plus
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Callable, Optional
+from typing import Callable, Optional
 
 from biped_sim.app.cliutil import ProgressLine
+from biped_sim.bag.playback import Controls, ReplayOptions, ReplayReport, plan
 from biped_sim.bag.reader import open_bag
-
-if TYPE_CHECKING:      # the player imports rclpy: only when a replay runs
-    from biped_sim.ros.player import Controls, ReplayOptions, ReplayReport
 
 
 class ReplayProgress(ProgressLine):
@@ -61,8 +60,9 @@ def replay(path: str, opts: ReplayOptions, *, controls: Optional[Controls] = Non
     ReplayError
         A bad selection, window, remapping rule, or ``--wait-for-subscribers`` not reached.
     """
-    from biped_sim.ros.player import Player
     bag = open_bag(path)
+    plan(bag, opts)                  # a bad input is refused before rclpy is imported
+    from biped_sim.ros.player import Player
     player = Player(bag, opts, controls=controls, on_publish=on_publish)
     progress = ReplayProgress(player.window.seconds, opts.progress)
     player.on_progress = progress

@@ -47,7 +47,7 @@ class RunReport:
     @property
     def exit_code(self) -> int:
         if self.signal:
-            return 130 if self.signal == "SIGINT" else 143
+            return contract.signal_exit_code(self.signal)
         return {"done": 0, "fell": 3}.get(self.state, 1)
 
     def to_json(self) -> dict[str, Any]:

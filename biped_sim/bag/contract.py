@@ -78,6 +78,12 @@ DIAGNOSTICS = "diagnostics"
 JOINT_NAMES = ("stance_leg", "swing_leg")
 #: the ``state`` of a node's last diagnostics status: the run is over
 FINAL_STATES = ("done", "fell", "timeout", "stopped")
+
+
+def signal_exit_code(signal_name: str) -> int:
+    """The exit code of a program of the stack stopped by ``signal_name``: 130 for SIGINT,
+    143 for SIGTERM (128 + the signal number, as a shell reports it)."""
+    return 130 if signal_name == "SIGINT" else 143
 #: MCAP metadata records of a bag made by the recorder
 PARAMETERS_RECORD = "biped_walker/parameters"
 RUN_RECORD = "biped_walker/run"

@@ -193,7 +193,7 @@ def init_context(args: Optional[Sequence[str]] = None, domain_id: Optional[int] 
     return ctx
 
 
-def domain_from_env() -> Optional[int]:
+def env_domain_id() -> Optional[int]:
     """``ROS_DOMAIN_ID`` of the environment as a number (None when unset or not a number)."""
     domain = os.environ.get("ROS_DOMAIN_ID")
     return int(domain) if domain and domain.isdigit() else None
@@ -242,7 +242,7 @@ def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], pro
                          "`ros2 param describe` or msg_configs/*.yaml\n")
         return 0
     stop = StopFlag().install()
-    ctx = init_context(argv, domain_from_env())
+    ctx = init_context(argv, env_domain_id())
     node = None
     code = 0
     try:
@@ -258,7 +258,7 @@ def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], pro
         if stop:
             node.stop(f"stopped by {stop.signal}")
             spin_until(executor, lambda: node.finished, None, timeout=1.0)
-            code = 130 if stop.signal == "SIGINT" else 143
+            code = contract.signal_exit_code(stop.signal)
         else:
             code = 0 if getattr(node, "succeeded", True) else 1
         node.flush()

@@ -237,7 +237,7 @@ def main(args=None) -> int:
         sys.stderr.write(f"biped-record: error: {exc}\n")
         return 2
     stop = node_support.StopFlag().install()
-    ctx = node_support.init_context(["biped-record"] + ros_args, node_support.domain_from_env())
+    ctx = node_support.init_context(["biped-record"] + ros_args, node_support.env_domain_id())
     node = None
     try:
         try:
@@ -250,7 +250,7 @@ def main(args=None) -> int:
             time.sleep(0.005)
         if stop:
             node.close(f"stopped by {stop.signal}")
-            return 130 if stop.signal == "SIGINT" else 143
+            return contract.signal_exit_code(stop.signal)
         return 0
     finally:
         if node is not None:

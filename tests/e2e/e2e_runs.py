@@ -38,6 +38,7 @@ EXE = [sys.executable, "-m", "biped_sim.app.cli"]
 ROUND_TRIP = 1e-12    # SI <-> normalised conversions at the node boundary cost a few ulps
 SLOTS = 3             # runs at once: a --processes run is three processes, the machine two cores
 START_DEADLINE = 60.0  # s for a run to reach the bag size that triggers its action
+SLOT_DEADLINE = 900.0  # s a scenario may wait for a free slot (the whole e2e batch, loaded)
 
 
 def env(domain: int) -> dict:
@@ -78,6 +79,8 @@ class Scenario:
     _thread: Optional[threading.Thread] = field(default=None, repr=False)
     _popens: list = field(default_factory=list, repr=False)
     _cancelled: bool = field(default=False, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _started: threading.Event = field(default_factory=threading.Event, repr=False)
 
     @property
     def proc(self) -> Proc:
@@ -91,6 +94,9 @@ class Scenario:
     def result(self) -> "Scenario":
         """Wait for the scenario; AssertionError naming what went wrong if it did not run."""
         assert self._thread is not None, f"{self.name}: never started"
+        # the budget of the run counts from when it got a slot, not from when a test asks
+        assert self._started.wait(timeout=SLOT_DEADLINE), \
+            f"{self.name}: no free slot within {SLOT_DEADLINE:g} s (the other runs hang?)"
         self._thread.join(timeout=len(self.procs) * self.timeout + START_DEADLINE + 120.0)
         assert not self._thread.is_alive(), f"{self.name}: still running"
         assert self.error is None, self.error
@@ -98,24 +104,28 @@ class Scenario:
 
     def cancel(self) -> None:
         """Kill what is still running (a test session that ends early); idempotent."""
-        self._cancelled = True
-        for _p, pr, _out, _err in list(self._popens):
-            if pr.poll() is None:
-                _kill_tree(pr)
+        with self._lock:                # no process starts after this
+            self._cancelled = True
+            running = [pr for _p, pr, _out, _err in self._popens if pr.poll() is None]
+        for pr in running:
+            _kill_tree(pr)
 
     def _body(self, slots: threading.Semaphore, scratch: Path) -> None:
         with slots:
+            self._started.set()
             popens = self._popens
-            if self._cancelled:
-                self.error = f"{self.name}: cancelled before it started"
-                return
             try:
                 for i, p in enumerate(self.procs):
-                    out = open(scratch / f"{self.name}.{i}.out", "w+")
-                    err = open(scratch / f"{self.name}.{i}.err", "w+")
-                    p.t_start = time.monotonic()
-                    popens.append((p, subprocess.Popen(p.argv, stdout=out, stderr=err, text=True,
-                                                       env=env(p.domain)), out, err))
+                    with self._lock:
+                        if self._cancelled:
+                            raise RuntimeError("cancelled before it started")
+                        out = open(scratch / f"{self.name}.{i}.out", "w+")
+                        err = open(scratch / f"{self.name}.{i}.err", "w+")
+                        p.t_start = time.monotonic()
+                        # own session: _kill_tree kills the whole process group
+                        popens.append((p, subprocess.Popen(p.argv, stdout=out, stderr=err,
+                                                           text=True, env=env(p.domain),
+                                                           start_new_session=True), out, err))
                 if self.action is not None:
                     self._trigger(popens[0][1], popens[0][3])
                 for p, pr, out, err in popens:
@@ -139,6 +149,8 @@ class Scenario:
         t_end = time.monotonic() + START_DEADLINE
         while not (self.bag.exists() and self.bag.stat().st_size >= self.min_bytes):
             size = self.bag.stat().st_size if self.bag.exists() else 0
+            if self._cancelled:
+                raise RuntimeError("cancelled while waiting for its bag")
             if pr.poll() is not None:
                 err.seek(0)
                 raise AssertionError(f"the run ended (exit {pr.returncode}) before its bag reached "
@@ -151,9 +163,14 @@ class Scenario:
 
 
 def _kill_tree(pr: subprocess.Popen) -> None:
-    """SIGKILL a process and its children (the node processes of a --processes run)."""
+    """SIGKILL a process, its process group (it was started in a session of its own) and its
+    direct children (the node processes of a --processes run start sessions of their own)."""
     children = subprocess.run(["pgrep", "-P", str(pr.pid)], capture_output=True,
                               text=True).stdout.split()
+    try:
+        os.killpg(pr.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
     pr.kill()
     for pid in children:
         try:
@@ -181,6 +198,8 @@ def stop_all(runs: dict[str, Scenario]) -> str:
     for s in runs.values():
         if s._thread is not None:
             s._thread.join(timeout=s.timeout * len(s.procs) + START_DEADLINE)
+    for s in runs.values():           # a thread still alive: its processes are killed anyway
+        s.cancel()
     t0 = min((p.t_start for s in runs.values() for p in s.procs if p.t_start), default=0.0)
     lines = []
     for s in runs.values():

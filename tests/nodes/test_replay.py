@@ -1,5 +1,5 @@
-"""In-process replay: :mod:`biped_sim.ros.player` through :func:`biped_sim.app.replay.replay`,
-and :func:`biped_sim.app.check_controller.check_controller`.
+"""In-process replay: :mod:`biped_sim.ros.player` (with :mod:`biped_sim.bag.playback`) through
+:func:`biped_sim.app.replay.replay`, and :func:`biped_sim.app.check_controller.check_controller`.
 
 Bags come from the real entrypoint (:func:`biped_sim.app.run.run`). A live subscriber in its own
 rclpy Context on the test's domain receives the replayed serialized bytes (``raw=True``); its
@@ -23,13 +23,17 @@ import pytest
 from biped_sim.app.check_controller import check_controller, format_check
 from biped_sim.app.replay import replay
 from biped_sim.bag.format import BagError
+from biped_sim.bag.playback import Controls, Pacer, ReplayOptions, ReplayReport
 from biped_sim.bag.qos import ROSBAG2_DEFAULT_DEPTH, parse_offered_qos, playback_qos
 from biped_sim.bag.reader import iter_messages, open_bag
 from biped_sim.model.params import RunSettings, WalkerParams
 from biped_sim.model.units import NS_PER_S
 from biped_sim.ros import player
 
-WAIT_S = 10.0          # deadline of every condition a test waits for (wall s)
+# deadline of every condition a test waits for (wall s): the first wait after starting a
+# `replay` subprocess includes Python start-up, the rclpy import and DDS discovery on loaded
+# cores; a long deadline only costs time when something is broken
+WAIT_S = 60.0
 
 
 # -- bags from `run` -------------------------------------------------------------------------
@@ -181,12 +185,12 @@ def bag_listener(path, domain, topics=None, rename=None) -> Listener:
     return Listener(domain, types, qos)
 
 
-def replay_to(listener: Listener, path, **opts) -> player.ReplayReport:
+def replay_to(listener: Listener, path, **opts) -> ReplayReport:
     """Replay into ``listener`` (after it is matched on every topic) and wait until it has
     received as many messages as were published."""
     published: list[tuple[str, int]] = []
-    report = replay(path, player.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
-                                               progress=False, **opts),
+    report = replay(path, ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
+                                        progress=False, **opts),
                     on_publish=lambda t, log, _d: published.append((t, log)))
     report.published_order = published
     listener.drain(lambda: listener.total >= report.total, timeout=20.0)
@@ -197,8 +201,8 @@ class InThread:
     """``replay(path, opts)`` in a thread, so that a test can watch the live graph meanwhile;
     ``stop()`` ends it (as SIGINT) and joins it."""
 
-    def __init__(self, path, opts: player.ReplayOptions) -> None:
-        self.controls = player.Controls()
+    def __init__(self, path, opts: ReplayOptions) -> None:
+        self.controls = Controls()
         self.report = self.error = None
         self.thread = threading.Thread(target=self._run, args=(path, opts), daemon=True)
         self.thread.start()
@@ -209,7 +213,7 @@ class InThread:
         except BaseException as exc:   # re-raised in the test's thread by result()
             self.error = exc
 
-    def result(self, listener: Listener, timeout: float = 60.0) -> player.ReplayReport:
+    def result(self, listener: Listener, timeout: float = 60.0) -> ReplayReport:
         """Spin ``listener`` until the replay has returned; its report (or its exception)."""
         listener.wait(lambda: not self.thread.is_alive(),
                       lambda: "the replay did not end", timeout=timeout)
@@ -285,7 +289,7 @@ def test_playback_qos_mixed_offers_and_integer_policies():
 
 def test_pacer_maps_bag_time_to_wall_time_with_pauses():
     now = [100.0]
-    p = player.Pacer(rate=10.0, clock=lambda: now[0])
+    p = Pacer(rate=10.0, clock=lambda: now[0])
     p.start(5 * NS_PER_S)
     assert p.wall_for(6 * NS_PER_S) == pytest.approx(100.1), "1 bag s at rate 10 = 0.1 wall s"
     now[0] = 100.05
@@ -333,8 +337,8 @@ def test_replay_offers_the_recorded_qos(short_bag):
                              f"listener's graph (it shows {lis.node.get_publishers_info_by_topic(topic)})")
             seen[topic] = lis.offered(topic)
     try:
-        replay(short_bag, player.ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
-                                               progress=False, domain_id=domain),
+        replay(short_bag, ReplayOptions(wait_for_subscribers=1, wait_timeout=20.0,
+                                        progress=False, domain_id=domain),
                on_publish=look)
     finally:
         lis.close()
@@ -350,7 +354,7 @@ def test_loop_plays_the_bag_twice(short_bag):
     domain = 77
     want = bag_sequences(short_bag)
     n = sum(len(v) for v in want.values())
-    controls = player.Controls()
+    controls = Controls()
     count = [0]
 
     def stop_after_two_passes(_t, _log, _d):
@@ -359,9 +363,9 @@ def test_loop_plays_the_bag_twice(short_bag):
             controls.signal = "SIGINT"
     lis = bag_listener(short_bag, domain)
     try:
-        rep = replay(short_bag, player.ReplayOptions(loop=True, rate=10.0, wait_for_subscribers=1,
-                                                     wait_timeout=20.0, progress=False,
-                                                     domain_id=domain),
+        rep = replay(short_bag, ReplayOptions(loop=True, rate=10.0, wait_for_subscribers=1,
+                                              wait_timeout=20.0, progress=False,
+                                              domain_id=domain),
                      controls=controls, on_publish=stop_after_two_passes)
         lis.wait(lambda: lis.total >= 2 * n,
                  lambda: f"{lis.total} of {2 * n} messages of two passes received", timeout=20.0)
@@ -411,8 +415,8 @@ def test_start_offset_and_playback_duration_play_the_window(short_bag):
     n = len(logs)            # the window: the middle half of the messages
     s, d = (logs[n // 4] - bag.start_ns) / 1e9, (logs[3 * n // 4] - logs[n // 4]) / 1e9
     order = []
-    rep = replay(short_bag, player.ReplayOptions(rate=10.0, start_offset=s, playback_duration=d,
-                                                 progress=False, domain_id=80),
+    rep = replay(short_bag, ReplayOptions(rate=10.0, start_offset=s, playback_duration=d,
+                                          progress=False, domain_id=80),
                  on_publish=lambda t, log, _d: order.append((t, log)))
     lo = bag.start_ns + int(round(s * 1e9))
     hi = lo + int(round(d * 1e9))
@@ -421,7 +425,7 @@ def test_start_offset_and_playback_duration_play_the_window(short_bag):
     assert rep.bag_window_s == pytest.approx(d, abs=1e-9)
 
 
-def clock_replay(path, domain: int, **opts) -> tuple[list[int], list[int], player.ReplayReport]:
+def clock_replay(path, domain: int, **opts) -> tuple[list[int], list[int], ReplayReport]:
     """A ``--clock`` replay of ``joint_states`` watched on ``/clock`` from the start.
 
     The listener subscribes to ``/clock`` only, so the player stays in its wait for a
@@ -434,9 +438,9 @@ def clock_replay(path, domain: int, **opts) -> tuple[list[int], list[int], playe
     from rosgraph_msgs.msg import Clock
     bag = open_bag(path)
     lis = bag_listener(path, domain, topics=["/clock"])
-    run = InThread(path, player.ReplayOptions(topics=["joint_states"], wait_for_subscribers=1,
-                                              wait_timeout=30.0, progress=False,
-                                              domain_id=domain, **opts))
+    run = InThread(path, ReplayOptions(topics=["joint_states"], wait_for_subscribers=1,
+                                       wait_timeout=30.0, progress=False,
+                                       domain_id=domain, **opts))
     try:
         lis.wait(lambda: len(lis.got["/clock"]) >= 3,
                  lambda: f"{len(lis.got['/clock'])} of 3 /clock messages while the player waits")

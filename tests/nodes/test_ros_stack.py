@@ -1,7 +1,7 @@
 """The ROS 2 stack over pub/sub, in this process: the nodes, faults, bags.
 
 Tier 2 of the test plan: nodes on a private Context and domain id (each test its own: 10-18,
-20-23, 37, 38). Reference values come from the core's reference walker
+20-22, 38). Reference values come from the core's reference walker
 (biped_sim.model.hybrid.walk), which needs no middleware. The real entrypoint in subprocesses
 (``--processes``, signals, the console scripts) is tier 3, in tests/e2e/.
 """

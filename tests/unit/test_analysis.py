@@ -56,9 +56,11 @@ def _tau_tol(params: WalkerParams) -> float:
 
 def _make(tmp_path_factory, name: str, domain: int, steps: int, **walker):
     from biped_sim.app.run import run
+    from biped_sim.ros.node_support import StopFlag
     params = WalkerParams(**walker)
     path = str(tmp_path_factory.mktemp(name) / f"{name}.mcap")
-    report = run(params, RunSettings(steps=steps), bag=path, domain_id=domain, progress=False)
+    report = run(params, RunSettings(steps=steps), bag=path, domain_id=domain, progress=False,
+                 stop=StopFlag())    # not installed: pytest keeps its own SIGINT handling
     assert report.bag_note is None, f"{name}: recorder note {report.bag_note}"
     ref = walk(params, laws.torque_law(params.torque_law), laws.impulse, steps)
     return dict(path=path, params=params, report=report, ref=ref, steps=steps,

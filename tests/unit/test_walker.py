@@ -7,7 +7,7 @@ import pytest
 from biped_controller.laws import impulse, torque_law
 from biped_sim.model.hybrid import walk
 from biped_sim.model.params import PLANTS, WalkerParams
-from biped_sim.theory.closed_form import fixed_points, stride_map, theory
+from biped_sim.theory.closed_form import stride_map, theory
 
 P = WalkerParams()
 TH = theory(P)

@@ -5,10 +5,13 @@ import argparse
 import json
 import math
 import sys
+from typing import TYPE_CHECKING
 
-from biped_sim.app.analysis import Analysis, analyze
 from biped_sim.app.cli.common import EXAMPLES
 from biped_sim.bag.format import BagError
+
+if TYPE_CHECKING:     # the analysis (numpy, scipy) is imported when the command runs
+    from biped_sim.app.analysis import Analysis
 
 NAME = "analyze"
 
@@ -104,6 +107,7 @@ def main(args: argparse.Namespace) -> int:
     """``biped-walk analyze``: a bad bag is one line on stderr and exit code 2."""
     path, as_json, plots = args.bag, args.json, args.plots
     try:
+        from biped_sim.app.analysis import analyze
         a = analyze(path)
     except BagError as exc:
         sys.stderr.write(f"biped-walk analyze: error: {exc}\n")

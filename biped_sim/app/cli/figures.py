@@ -18,7 +18,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         NAME, help="the paper's Figs 6-12 (and a cobweb, stick figures) from bags recorded "
         "through the ROS nodes",
         description="record each scenario through the ROS nodes (one process) to an MCAP bag, "
-        "decode the bags and draw fig6..fig12, cobweb, stick (biped_sim/figures.py; "
+        "decode the bags and draw fig6..fig12, cobweb, stick (biped_sim/app/figures.py; "
         "docs/figures.md)", epilog=FIGURES_EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     add = parser.add_argument

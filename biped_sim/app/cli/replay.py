@@ -1,8 +1,8 @@
 """``biped-walk replay BAG``: play a bag back on live topics (like ``ros2 bag play``), or check a
 controller against it (``--check-controller``).
 
-Importing this module imports no rclpy: :func:`main` (and the ``--remap`` check) import the
-player when the command runs.
+Importing this module imports no rclpy: the flags and the inputs are checked with
+:mod:`biped_sim.bag.playback`; the player (rclpy) is imported once a replay runs.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from biped_sim.app.cli.common import add_param_flags, domain_id_type, table_args
 from biped_sim.app.cliutil import domain_from_env, number
 from biped_sim.app.replay import format_report, replay
 from biped_sim.bag.format import BagError
+from biped_sim.bag.playback import Controls, ReplayError, ReplayOptions, check_remap
 from biped_sim.model.params import range_text, spec
 
 NAME = "replay"
@@ -40,7 +41,6 @@ _PLAYBACK_ONLY = ("topics", "exclude_topics", "remap", "loop", "playback_duratio
 
 
 def _remap(text: str) -> str:
-    from biped_sim.ros.player import ReplayError, check_remap    # rclpy: only with --remap
     try:
         return check_remap(text)
     except ReplayError as exc:
@@ -105,7 +105,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def _check(args: argparse.Namespace, overrides: dict, domain: int) -> int:
-    from biped_sim.ros.player import Controls, ReplayError
     given = [f"--{k.replace('_', '-')}" for k in _PLAYBACK_ONLY
              if getattr(args, k) not in (None, False, [])]
     if args.rate != 1.0 or args.start_offset or args.delay or args.wait_for_subscribers:
@@ -121,7 +120,6 @@ def _check(args: argparse.Namespace, overrides: dict, domain: int) -> int:
 
 
 def _play(args: argparse.Namespace, overrides: dict, domain: int) -> int:
-    from biped_sim.ros.player import Controls, ReplayError, ReplayOptions
     if overrides:
         raise ReplayError(f"{', '.join(sorted(overrides))}: controller parameters need "
                           "--check-controller")
@@ -143,7 +141,6 @@ def main(args: argparse.Namespace) -> int:
         domain = domain_from_env() if args.domain_id is None else args.domain_id
     except ValueError as exc:
         return usage_error(exc, PROG)
-    from biped_sim.ros.player import ReplayError
     overrides = dict(table_args(args))
     if args.integrator_step is not None:
         overrides["integrator_step"] = args.integrator_step
