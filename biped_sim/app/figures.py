@@ -532,9 +532,17 @@ def fig10(walks: dict, out: str, n_show: int = 6) -> None:
     fig.savefig(out, dpi=130)
 
 
-def fig11(walks: dict, out: str, n_show: int = 4) -> None:
+def _cubic_case(walks: dict, n_show: int):
+    """Figs 11-12: the cubic walk, the linear one drawn grey beside it (if recorded), the
+    steps shown; the title line they share."""
     w, lin = walks["cubic_a117"], walks.get("period1_a117")
     ks = _last_steps(w, n_show)
+    head = f"{_steps_text(w, ks)}\n{w.params.torque_law} law, {_ptext(w.params)}"
+    return w, lin, ks, head
+
+
+def fig11(walks: dict, out: str, n_show: int = 4) -> None:
+    w, lin, ks, head = _cubic_case(walks, n_show)
     fig = _figure(8.5, 6.2)
     ax = fig.subplots()
     if lin is not None:
@@ -548,23 +556,20 @@ def fig11(walks: dict, out: str, n_show: int = 4) -> None:
     ax.set_xlabel("angle [rad]")
     ax.set_ylabel("angular rate [rad/t_n]")
     ax.set_title(f"Fig 11 (ours): cubic plant (25) limit cycle, phase plane from the bag, "
-                 f"{_steps_text(w, ks)}\n{w.params.torque_law} law, {_ptext(w.params)}; "
-                 f"{w.outcome}\nstep time {tau_c:.4f} (linear: {tau_l:.4f}); x_k = "
+                 f"{head}; {w.outcome}\nstep time {tau_c:.4f} (linear: {tau_l:.4f}); x_k = "
                  f"{w.x[-1]:.6f} (linear {lin.x[-1] if lin is not None else math.nan:.6f}); "
                  "grey: the linear plant's gait", fontsize=8.5)
     fig.savefig(out, dpi=130)
 
 
 def fig12(walks: dict, out: str, n_show: int = 5) -> None:
-    w, lin = walks["cubic_a117"], walks.get("period1_a117")
-    ks = _last_steps(w, n_show)
+    w, lin, ks, head = _cubic_case(walks, n_show)
     fig = _figure(9, 7.5)
     axes = fig.subplots(3, 1, sharex=True, gridspec_kw=dict(height_ratios=[1.2, 1.2, 0.8]))
     _time_series(axes, w, ks, tag="cubic: ", ref=lin,
                  ref_ks=_last_steps(lin, n_show) if lin is not None else None)
     axes[0].set_title(f"Fig 12 (ours): cubic plant (25) limit cycle, time series from the bag, "
-                      f"{_steps_text(w, ks)}\n{w.params.torque_law} law, {_ptext(w.params)}; "
-                      "grey: the linear plant's gait", fontsize=9)
+                      f"{head}; grey: the linear plant's gait", fontsize=9)
     fig.savefig(out, dpi=130)
 
 

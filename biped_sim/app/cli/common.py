@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import Any, Optional
 
 from biped_sim.app.cliutil import number
 from biped_sim.model.params import WalkerParams, range_text, specs
@@ -71,12 +71,16 @@ def usage_error(error: object, prog: str = "biped-walk") -> int:
     return 2
 
 
-def add_command(sub: Any, name: str, help_: str) -> argparse.ArgumentParser:
+def add_command(sub: Any, name: str, help_: str, json_help: Optional[str] = None
+                ) -> argparse.ArgumentParser:
     """The subparser ``name`` with ``help_`` as help and description, the command's
-    :data:`EXAMPLES` as epilog, and the walker parameter flags (:func:`add_param_flags`)."""
+    :data:`EXAMPLES` as epilog, the walker parameter flags (:func:`add_param_flags`) and, with
+    ``json_help``, a ``--json`` switch after them."""
     parser = sub.add_parser(name, help=help_, description=help_, epilog=EXAMPLES[name],
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     add_param_flags(parser)
+    if json_help is not None:
+        parser.add_argument("--json", action="store_true", help=json_help)
     return parser
 
 

@@ -13,10 +13,8 @@ NAME = "floquet"
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``floquet`` (walker parameter flags, ``--json``) on the subparsers ``sub``."""
-    parser = add_command(sub, NAME,
-                         "fixed point and Floquet multipliers of the simulated return map")
-    parser.add_argument("--json", action="store_true", help="print JSON")
-    return parser
+    return add_command(sub, NAME, "fixed point and Floquet multipliers of the simulated return "
+                       "map", json_help="print JSON")
 
 
 def floquet_of(params: WalkerParams):

@@ -14,10 +14,8 @@ NAME = "theory"
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``theory`` (walker parameter flags, ``--json``) on the subparsers ``sub``."""
-    parser = add_command(sub, NAME,
-                         "closed forms of sections 2-3 beside the paper's printed values")
-    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    return parser
+    return add_command(sub, NAME, "closed forms of sections 2-3 beside the paper's printed "
+                       "values", json_help="print JSON instead of a table")
 
 
 def _fmt(v: Any) -> str:
