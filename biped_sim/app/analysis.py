@@ -26,7 +26,7 @@ import numpy as np
 from biped_sim.bag import contract
 from biped_sim.bag.walk import RecordedWalk, WalkError, rebuild_walk
 from biped_sim.model.params import RunSettings, WalkerParams, specs
-from biped_sim.model.units import NS_PER_S
+from biped_sim.model.units import NS_PER_S, S_PER_NS
 from biped_sim.theory.fit import estimate_fixed_point, period_of
 
 __all__ = ["Analysis", "analyze", "summary_crosscheck"]
@@ -74,7 +74,7 @@ class Analysis:
             theta0=self.theta0.tolist(), gamma0=self.gamma0.tolist(), tau=self.tau.tolist(),
             u=self.u.tolist(), p=self.p.tolist(), strike=self.strike.tolist(),
             x_last_source=self.x_last_source,
-            tau_quantisation=1e-9 / self.params.time_scale,
+            tau_quantisation=S_PER_NS / self.params.time_scale,
             period=self.period["period"], period_detail=self.period,
             fixed_point_estimate=fp, multiplier_estimate=lam, fit=self.fit,
             fixed_point_minus_x01=(None if fp is None or th.get("x01") is None

@@ -44,6 +44,7 @@ from biped_sim.bag.walk import KIND_START, KIND_STRIKE, rebuild_walk, values_at
 from biped_sim.model import kinematics
 from biped_sim.model.params import RunSettings, WalkerParams, specs
 from biped_sim.theory.closed_form import fixed_points, period2_points, feasible_a_range, a1 as a1_of, stride_map
+from biped_sim.model.units import S_PER_NS
 
 __all__ = ["FiguresError", "Scenario", "Walk", "SCENARIOS", "FIGURES", "read_walk", "record",
            "make_figures", "scenario_params"]
@@ -180,7 +181,7 @@ def read_walk(path: str) -> Walk:
     walker_names = {s["name"] for s in specs(WalkerParams)}
     settings = {k: v for k, v in meta.items() if k not in walker_names}
     kind = rec.sample_kind
-    t = rec.sample_ns.astype(float) * 1e-9 / params.time_scale
+    t = rec.sample_ns.astype(float) * S_PER_NS / params.time_scale
     s = rec.sample_states
     # a strike belongs to the step before the start that shares its stamp: it sorts first
     k = np.cumsum(kind == KIND_START) - 1

@@ -24,6 +24,7 @@ import numpy as np
 from biped_sim.model.params import WalkerParams
 
 NS_PER_S = 1_000_000_000
+S_PER_NS = 1.0 / NS_PER_S      # the same float as the literal 1e-9
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from biped_sim.app.cli.common import EXAMPLES
 from biped_sim.bag.format import BagError
+from biped_sim.model.units import S_PER_NS
 
 if TYPE_CHECKING:     # the analysis (numpy, scipy) is imported when the command runs
     from biped_sim.app.analysis import Analysis
@@ -68,7 +69,7 @@ def format_report(a: Analysis) -> str:
     if a.x.size > n:
         L.append(f"{n:>7}{a.x[n]:>17.12f}{a.y[n]:>17.12f}   (start of step {n}"
                  + (", from the impact map)" if a.x_last_source.startswith("impact") else ")"))
-    L.append(f"tau from integer-ns stamps: quantisation 1 ns = {1e-9 / p.time_scale:.3g} "
+    L.append(f"tau from integer-ns stamps: quantisation 1 ns = {S_PER_NS / p.time_scale:.3g} "
              "normalised")
     L.append("")
     per = a.period

@@ -14,7 +14,7 @@ from biped_sim.app.cli.common import EXAMPLES, usage_error
 from biped_sim.bag.contract import PARAMETERS_RECORD
 from biped_sim.bag.format import BagError
 from biped_sim.bag.reader import Bag, open_bag
-from biped_sim.model.units import NS_PER_S
+from biped_sim.model.units import NS_PER_S, S_PER_NS
 
 NAME = "info"
 
@@ -74,7 +74,7 @@ def bag_summary(bag: Bag) -> dict:
         "profile": bag.profile,
         "library": bag.library,
         "compression": sorted(bag.compression),
-        "duration_s": bag.duration_ns * 1e-9,
+        "duration_s": bag.duration_ns * S_PER_NS,
         "duration_ns": bag.duration_ns,
         "start_ns": bag.start_ns,
         "start": _iso(bag.start_ns),
