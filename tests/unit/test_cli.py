@@ -122,3 +122,19 @@ def test_progress_line_is_silent_off_a_terminal_and_counts_on_one(capsys):
     assert lines[0].startswith("walking [" + "." * 30 + "] 0/10 steps  0 steps/s"), lines[0]
     assert lines[1].startswith("walking [" + "#" * 30 + "] 10/10 steps  "), lines[1]
     assert err.endswith("\033[K\n"), f"done() ends the line: {err!r}"
+
+
+def test_every_entry_point_runs_the_same_cli():
+    """``biped-walk``, ``python -m biped_sim.app.cli`` and the earlier releases'
+    ``python -m biped_sim.cli`` print the same for the same command."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    outs = {}
+    for name, argv in (("module", EXE), ("old module", [sys.executable, "-m", "biped_sim.cli"]),
+                       ("console script", [os.path.join(os.path.dirname(sys.executable),
+                                                        "biped-walk")])):
+        p = subprocess.run(argv + ["theory", "--json", "--a", "118"], capture_output=True,
+                           text=True, timeout=300, env=env)
+        assert p.returncode == 0, f"{name}: exit {p.returncode}: {p.stderr}"
+        outs[name] = p.stdout
+    assert json.loads(outs["module"])["x01"] < 0, outs["module"]
+    assert len(set(outs.values())) == 1, f"entry points differ: {outs}"

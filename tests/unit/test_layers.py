@@ -26,7 +26,9 @@ PACKAGES = ("biped_sim", "biped_controller")
 LAYERS = ("model", "theory", "bag", "ros", "app")
 LEVEL_OF = {**{f"biped_sim.{name}": level for level, name in enumerate(LAYERS)},
             "biped_controller.laws": LAYERS.index("theory"),
-            "biped_controller.controller_node": LAYERS.index("ros")}
+            "biped_controller.controller_node": LAYERS.index("ros"),
+            # ``python -m biped_sim.cli`` of earlier releases: an entry point, app level
+            "biped_sim.cli": LAYERS.index("app")}
 UNLAYERED = ("biped_sim", "biped_controller")       # the (empty) top-level package modules
 PURE = ("biped_sim.model", "biped_sim.theory", "biped_sim.bag", "biped_controller.laws")
 FORBIDDEN_IN_PURE = ("rclpy", "matplotlib")
