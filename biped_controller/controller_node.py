@@ -22,7 +22,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -169,9 +168,9 @@ class ControllerNode(Node):
         self.diag_pub.publish(arr)
 
     def flush(self, timeout: float = 5.0) -> bool:
-        """Wait until every subscriber acknowledged what was published."""
-        return all(bool(p.wait_for_all_acked(Duration(seconds=timeout)))
-                   for p in (self.torque_pub, self.impulse_pub, self.diag_pub))
+        """Wait (one deadline, :func:`~biped_sim.ros.node_support.wait_acked`) until every
+        subscriber acknowledged what was published."""
+        return node_support.wait_acked((self.torque_pub, self.impulse_pub, self.diag_pub), timeout)
 
     def peer_gone(self) -> bool:
         """The simulator was seen and no longer publishes (it died): time to end."""

@@ -14,6 +14,7 @@ import time
 from typing import Any, Callable, Iterable, Optional, Sequence
 
 import rclpy
+from rclpy.duration import Duration
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -210,6 +211,20 @@ def make_executor(ctx):
         return SingleThreadedExecutor(context=ctx)
     from rclpy.experimental import EventsExecutor
     return EventsExecutor(context=ctx)
+
+
+def wait_acked(publishers: Iterable, timeout: float) -> bool:
+    """Wait until every reliable subscriber of ``publishers`` acknowledged what they published.
+
+    One deadline of ``timeout`` wall seconds for all of them, so a dead subscriber costs it
+    once, not once per topic. True when everything was acknowledged in time.
+    """
+    deadline = time.monotonic() + timeout
+    ok = True
+    for pub in publishers:
+        left = max(deadline - time.monotonic(), 0.0)
+        ok &= bool(pub.wait_for_all_acked(Duration(seconds=left)))
+    return ok
 
 
 def spin_until(executor, done: Callable[[], bool], stop: Optional[StopFlag] = None,

@@ -268,9 +268,10 @@ class Player:
         if self.late_n:
             report.lateness_mean_s, report.lateness_max_s = (self.late_sum / self.late_n,
                                                              self.late_max)
-        for t, p in self.pubs.items():       # let late reliable samples reach their readers
-            if report.qos[t]["reliability"] == "reliable":
-                p.wait_for_all_acked(Duration(seconds=self.opts.ack_timeout))
+        # let late reliable samples reach their readers
+        node_support.wait_acked([p for t, p in self.pubs.items()
+                                 if report.qos[t]["reliability"] == "reliable"],
+                                self.opts.ack_timeout)
 
     def run(self) -> ReplayReport:
         """Play (see the module docstring); the report, also when stopped by a signal."""

@@ -31,7 +31,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -339,18 +338,11 @@ class SimulatorNode(Node):
         log(message)
 
     def flush(self, timeout: float = 5.0) -> bool:
-        """Wait until every reliable subscriber acknowledged what was published.
-
-        One deadline of ``timeout`` wall seconds for all topics (a dead subscriber costs it
-        once, not once per topic).
-        """
-        deadline = time.monotonic() + timeout
-        ok = True
-        for topic, pub in self.pubs.items():
-            if contract.topic(topic).reliability == "reliable":
-                left = max(deadline - time.monotonic(), 0.0)
-                ok &= bool(pub.wait_for_all_acked(Duration(seconds=left)))
-        return ok
+        """Wait (one deadline, :func:`~biped_sim.ros.node_support.wait_acked`) until every
+        reliable subscriber acknowledged what was published."""
+        return node_support.wait_acked(
+            [pub for topic, pub in self.pubs.items()
+             if contract.topic(topic).reliability == "reliable"], timeout)
 
 
 def main(args=None) -> int:
