@@ -10,7 +10,9 @@ swing sample still queued from before the strike is older and is not taken for i
   the plant model: the ``plant`` and ``integrator_step`` parameters),
 - a heel strike with ``heel_impulse_cmd``: ``p = a (theta_dot^-)^2 + c`` (6),
 
-each stamped with the stamp of the message it answers. A law that cannot give a torque
+each stamped with the stamp of the message it answers. With sensor noise
+(``noise_sensor_*``, :mod:`biped_sim.model.noise`) the law sees the measured start state of step
+k plus the draws ``(noise_seed, 0, k)``, as the reference walker's law does. A law that cannot give a torque
 (:class:`~biped_sim.model.hybrid.StepInfeasible`) is reported on ``diagnostics`` with the reason
 and answered with a NaN torque, which the simulator reports as the fall.
 """
@@ -31,6 +33,7 @@ from biped_controller import laws
 from biped_sim.bag import contract
 from biped_sim.model import integrator
 from biped_sim.model.hybrid import StepInfeasible
+from biped_sim.model.noise import stream
 from biped_sim.model.plants import plant_id
 from biped_sim.model.units import Units
 from biped_sim.ros import node_support
@@ -87,6 +90,7 @@ class ControllerNode(Node):
         self.impulse_cmd = Vector3Stamped()
         self.impulse_cmd.header.frame_id = "trailing_leg"
         self.expect_step_start = True
+        self.step_starts = 0                            # the index k of the next step start
         self.steps_commanded = 0
         self.published = {contract.HIP_TORQUE_CMD: 0, contract.HEEL_IMPULSE_CMD: 0, contract.DIAGNOSTICS: 0}
         self.impulses_commanded = 0
@@ -126,6 +130,7 @@ class ControllerNode(Node):
         self.startup_timeout = float(values["startup_timeout"])
         self.command_timeout = float(values["command_timeout"])
         self.units = Units.of(self.params)
+        self.noise = stream(self.params, 0)       # sensor noise (None without)
         law = laws.torque_law(self.params.torque_law)
         if self.params.torque_law == "exact":
             self.law = lambda s, prm: laws.exact_torque(s, prm, step=self.step)
@@ -143,6 +148,9 @@ class ControllerNode(Node):
         self.expect_step_start = False
         self._saw_simulator = True
         state = self.units.state_model(msg.position, msg.velocity)
+        k, self.step_starts = self.step_starts, self.step_starts + 1
+        if self.noise is not None:
+            state = self.noise.sensed(state, k)                 # what the sensors report
         try:
             u = float(self.law(state, self.params))
             if not math.isfinite(u):

@@ -92,7 +92,9 @@ def exact_torque(start: np.ndarray, params: WalkerParams, *,
 
     Linear plant: the closed form (:func:`measured_torque`). Other plants: Newton's method on
     ``gamma^-(u) - beta/2`` with the derivative from the variational equation; the strike time
-    does not depend on u (the stance equation does not involve it).
+    does not depend on u (the stance equation does not involve it). Where Newton's method does
+    not converge, a bracket nearest the linear guess and Brent's method
+    (:func:`_bracketed_torque`).
     """
     if params.plant == "linear":
         return measured_torque(start, params)
@@ -103,9 +105,12 @@ def exact_torque(start: np.ndarray, params: WalkerParams, *,
     except StepInfeasible:
         u = 0.0
     s = np.asarray(start, dtype=float)
+    guess = u
     for _ in range(max_iter):
         status, tau, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max,
                                                        sensitivity=True, slope=params.slope)
+        if status == integrator.NOT_FINITE:
+            break                       # the swing leg ran away at this u: bracket instead
         if status != integrator.STRIKE:
             raise StepInfeasible(f"no heel strike to aim at: {integrator.STATUS_TEXT[status]} "
                                  f"(t={tau:.6g})")
@@ -113,12 +118,43 @@ def exact_torque(start: np.ndarray, params: WalkerParams, *,
         if abs(r) <= tol:
             return u
         if y[4] == 0.0 or not math.isfinite(y[4]):
-            raise StepInfeasible(f"d gamma/d u = {y[4]!r} at the strike: the torque cannot place "
-                                 "the swing leg")
+            break
         u -= r / y[4]
         if not math.isfinite(u):
             break
-    raise StepInfeasible(f"Newton's method for the exact torque did not converge (u={u!r})")
+    return _bracketed_torque(pid, s, beta, guess, params.slope, step, t_max, u)
+
+
+#: the bracket search of :func:`_bracketed_torque`: steps of ``SCAN_STEP`` out to ``SCAN_SPAN``
+#: on each side of the linear guess (at x0 = -0.2001 on the nonlinear plant gamma-(u) - beta/2
+#: rises from -0.6 to +1 between u = 0.4 and 0.6 and to +17 at u = 1: Newton left it)
+SCAN_STEP, SCAN_SPAN = 0.05, 3.0
+
+
+def _bracketed_torque(pid: int, s: np.ndarray, beta: float, guess: float, slope: float,
+                      step: float, t_max: float, last: float) -> float:
+    """The exact torque where Newton's method does not converge (slow steps near midstance: the
+    swing is long and ``gamma-(u)`` far from affine): the sign change of ``gamma-(u) - beta/2``
+    nearest the linear guess, then Brent's method to 1e-15 in u."""
+    from scipy.optimize import brentq
+
+    def miss(u: float) -> float:
+        status, _, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max,
+                                                     slope=slope)
+        return float(y[2] - 0.5 * beta) if status == integrator.STRIKE else math.nan
+
+    guess = min(max(guess, -SCAN_SPAN), SCAN_SPAN)   # near tau = 2 pi the linear guess is huge
+    g0 = miss(guess)
+    for i in range(1, int(round(SCAN_SPAN / SCAN_STEP)) + 1):
+        for lo, hi in ((guess + (i - 1) * SCAN_STEP, guess + i * SCAN_STEP),
+                       (guess - i * SCAN_STEP, guess - (i - 1) * SCAN_STEP)):
+            glo = g0 if lo == guess else miss(lo)
+            ghi = g0 if hi == guess else miss(hi)
+            if math.isfinite(glo) and math.isfinite(ghi) and glo * ghi <= 0.0:
+                return float(brentq(miss, lo, hi, xtol=1e-15, rtol=8.9e-16, maxiter=200))
+    raise StepInfeasible(f"no torque in [{guess - SCAN_SPAN:.4g}, {guess + SCAN_SPAN:.4g}] puts "
+                         f"the swing leg at +beta/2 at the strike (Newton's method ended at "
+                         f"u={last!r})")
 
 
 def passive_torque(start: np.ndarray, params: WalkerParams) -> float:

@@ -60,6 +60,11 @@ BAGS = [
      "walks all 100 steps",
      "a period-2 gait that passes midstance (a1 < 119.75 < 119.7997), started on (22)'s x04 = "
      "-0.209935; the slow step swings the swing leg to gamma = 2.04 rad"),
+    ("noisy_a117.mcap", "msg_configs/noisy_a117.yaml", dict(steps=300),
+     "falls at step 101",
+     "the period-1 gait from x01 with push-off noise sigma_p = 0.03 (seed 4; the plant applies "
+     "p_k + sigma_p xi_k): falls at step 101, about its mean first-passage time 103.5; analyze "
+     "reports the noise, each draw to 1e-15"),
 ]
 
 

@@ -65,6 +65,10 @@ class Analysis:
     #: the stretches of the walk between live updates of a walker parameter, each with its
     #: own parameters, theory and fit (:func:`parameter_segments`); one without updates
     segments: list = field(default_factory=list)
+    #: :func:`biped_sim.app.noise_report.noise_report` of the walk
+    noise: dict = field(default_factory=dict)
+    #: the ground slope of every start row and each step's push work (None when off)
+    walk_noise: tuple = (None, None)
 
     @property
     def steps(self) -> int:
@@ -76,8 +80,10 @@ class Analysis:
         from biped_sim.model.energetics import walk_energetics
         n = min(self.steps, self.x.size - 1)
         start = np.column_stack([self.theta0, self.x, self.gamma0, self.y])[:n + 1]
+        slopes, work = self.walk_noise
         return walk_energetics(self.params, start, self.strike[:n], self.u[:n], self.p[:n],
-                               self.tau[:n])
+                               self.tau[:n], slopes=None if slopes is None else slopes[:n + 1],
+                               push_work=None if work is None else work[:n])
 
     def to_json(self) -> dict[str, Any]:
         th = self.theory
@@ -98,7 +104,7 @@ class Analysis:
             final_status=self.final, recovered=self.recovered, recovery_note=self.recovery_note,
             summary_crosscheck=self.summary_crosscheck, parameters=self.params.as_dict(),
             settings=self.settings, messages=self.messages, counts=self.counts, notes=self.notes,
-            segments=self.segments, energetics=self.energetics())
+            segments=self.segments, energetics=self.energetics(), noise=self.noise)
 
 
 def summary_crosscheck(w: RecordedWalk) -> tuple[Optional[dict], list[str]]:
@@ -157,9 +163,11 @@ def _energy_crosscheck(w: RecordedWalk, col: dict[str, int]) -> Optional[dict[st
     """The records' energetics (``contract.ENERGY_FIELDS``) against the same function on the
     rebuilt walk (:func:`biped_sim.model.energetics.summary_row`): the largest |difference| per
     field, SI; None for a bag recorded before they were on the wire."""
+    from biped_sim.app.noise_report import push_work, walk_slopes
     from biped_sim.model.energetics import summary_row
     if not all(f in col for f in contract.ENERGY_FIELDS):
         return None
+    slopes, work = walk_slopes(w), push_work(w)
     n = min(w.steps, w.x.size - 1)
     out = {f: 0.0 for f in contract.ENERGY_FIELDS}
     for rec in w.summary:
@@ -168,8 +176,13 @@ def _energy_crosscheck(w: RecordedWalk, col: dict[str, int]) -> Optional[dict[st
             continue
         start = (w.theta0[k], w.x[k], w.gamma0[k], w.y[k])
         nxt = (w.theta0[k + 1], w.x[k + 1], w.gamma0[k + 1], w.y[k + 1])
+        kw = {}
+        if slopes is not None or work is not None:
+            kw = dict(slope=None if slopes is None else float(slopes[k]),
+                      next_slope=None if slopes is None else float(slopes[k + 1]),
+                      push_work=0.0 if work is None else float(work[k]))
         ref = summary_row(w.params, start, w.strike[k], nxt, float(w.u[k]), float(w.p[k]),
-                          float(w.tau[k]))
+                          float(w.tau[k]), **kw)
         for f, r in zip(contract.ENERGY_FIELDS, ref):
             out[f] = max(out[f], abs(rec[col[f]] - r))
     return out
@@ -201,7 +214,9 @@ def analyze(path_or_bag) -> Analysis:
     if len(segments) > 1:                    # the first segment's theory and fit up top
         th, fit = segments[0]["theory"], segments[0]["fit"]
         per = period_of(w.x[:segments[0]["to_step"] + 1], fit=fit)
+    from biped_sim.app.noise_report import noise_report, push_work, walk_slopes
     return Analysis(
+        noise=noise_report(w), walk_noise=(walk_slopes(w), push_work(w)),
         path=bag.path, params=w.params, settings=settings, x=w.x, y=w.y, theta0=w.theta0,
         gamma0=w.gamma0, tau=w.tau, u=w.u, p=w.p, strike=w.strike.reshape(-1, 4),
         x_last_source=w.x_last_source, fit=fit, period=per, theory=th, final=w.final,

@@ -26,6 +26,14 @@ fig_cobweb.png  return map x_k -> x_{k+1} with cobwebs of the recorded walks
 fig_stick.png   stick-figure strip of the period-1 gait (legs from :mod:`biped_sim.model.kinematics`)
 fig_cost_of_transport.png  mechanical cost of transport of the paper's period-1 gait over (a, c)
                 (no bag: closed forms), with Garcia's and Kuo's walkers at equal speed (issue 12)
+fig_basins.png  basins of attraction of the gait: the stride map's interval on a cobweb, the
+                exact and the paper's law over (theta_dot0, gamma_dot0) and theta0 offsets (no
+                bag: the reference walker; issue 13)
+fig_mfpt_sigma.png  mean first-passage time against sigma_p (log-log) for a = 100, 110, 117,
+                119: Markov chain of (13) and, at a = 117, Monte Carlo with 95 % intervals
+                (no bag: :mod:`biped_sim.app.mfpt_figures`; issue 13)
+fig_mfpt_map.png  MFPT over (a, c) at sigma_p = 0.03 from the chain; no stable fixed point
+                marked (no bag; issue 13)
 ============== =============================================================================
 """
 from __future__ import annotations
@@ -70,6 +78,12 @@ FIGURES = {
     "stick": ("fig_stick.png", ("period1_a117",), "stick-figure strip of the period-1 gait"),
     "cot": ("fig_cost_of_transport.png", (), "cost of transport of the paper's gait over (a, c), "
             "Garcia's slope walker and Kuo's push-off walker at equal speed"),
+    "basins": ("fig_basins.png", (), "basins of attraction: the stride map's interval, the "
+               "exact and the paper's law over (theta_dot0, gamma_dot0) and theta0 offsets"),
+    "mfpt_sigma": ("fig_mfpt_sigma.png", (), "mean first-passage time against sigma_p for a few "
+                   "a (a = 117: Markov chain and Monte Carlo)"),
+    "mfpt_map": ("fig_mfpt_map.png", (), "mean first-passage time over (a, c) at sigma_p = 0.03 "
+                 "(Markov chain)"),
 }
 
 
@@ -702,7 +716,22 @@ def stick(walks: dict, out: str, n_steps: int = 3, per_step: int = 5, frames: in
 
 _DRAW: dict[str, Callable] = dict(fig6=fig6, fig7=fig7, fig8=fig8, fig9=fig9, fig10=fig10,
                                   fig11=fig11, fig12=fig12, cobweb=cobweb, stick=stick,
-                                  cot=lambda walks, out: cost_of_transport(out))
+                                  cot=lambda walks, out: cost_of_transport(out),
+                                  basins=lambda walks, out: basins_figure(out),
+                                  mfpt_sigma=lambda walks, out: mfpt_figure("sigma", out),
+                                  mfpt_map=lambda walks, out: mfpt_figure("map", out))
+
+
+def mfpt_figure(kind: str, out: str) -> None:
+    """MFPT against sigma_p or over (a, c) (no bag: :mod:`biped_sim.app.mfpt_figures`)."""
+    from biped_sim.app.mfpt_figures import mfpt_map_figure, mfpt_sigma_figure
+    (mfpt_sigma_figure if kind == "sigma" else mfpt_map_figure)(out)
+
+
+def basins_figure(out: str) -> None:
+    """The basins of attraction of the paper's gait (no bag: :func:`biped_sim.app.basins.figure`)."""
+    from biped_sim.app.basins import figure
+    figure(out)
 
 
 def cost_of_transport(out: str) -> None:

@@ -1,7 +1,8 @@
 """The mean first-passage time of a noisy walk, by Monte Carlo and by the Markov chain of the
 stochastic stride map (issue 13; :mod:`biped_sim.theory.mfpt`, :mod:`biped_sim.model.noise`).
 
-Monte Carlo, two ways with the same noise streams (walk i draws from PCG64 ``(seed, i)``):
+Monte Carlo, two ways with the same noise streams (walk i's draws are the counter-based
+``xi(seed, i, k, j)`` of :mod:`biped_sim.model.noise`):
 
 - the **batched stride-map walker** (:mod:`biped_sim.model.batch`, numba) when it is exactly
   the hybrid walker: the paper's walker under the ``exact`` law with impulse noise only;
@@ -34,8 +35,9 @@ def stride_map_holds(params: WalkerParams, noise: noise_mod.Noise) -> Optional[s
         return "the stride map (13) is the paper's walker's (guard fixed, slope 0)"
     if params.torque_law != "exact":
         return f"only the exact law keeps every step on (13) (law {params.torque_law})"
-    if noise.torque or any(noise.sensor):
-        return "torque or sensor noise moves the walk off (13) (impulse noise only)"
+    if noise.torque or any(noise.sensor) or noise.terrain or noise.push:
+        return ("torque, sensor, terrain or push noise moves the walk off (13) (impulse noise "
+                "only)")
     return None
 
 

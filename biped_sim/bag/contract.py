@@ -155,14 +155,22 @@ def decode_parameters(record: dict[str, str]) -> dict:
 #: the energetics of the step (biped_sim.model.energetics, Kuo 2002's split), SI: push-off
 #: work, collision loss, hip-torque work, gravity work [J], step length [m], speed [m/s]
 ENERGY_FIELDS = ("W_push", "E_collision", "W_hip", "W_gravity", "step_length", "speed")
-SUMMARY_FIELDS = ("k", "t_start", "x", "y", "tau", "u", "P", "theta0", "gamma0") + ENERGY_FIELDS
+#: the step's noise (biped_sim.model.noise; 0 without): its ground slope [rad] (rough terrain),
+#: its push's time from the step start [s], the hip's speed change [m/s] and the push's work [J]
+NOISE_SUMMARY_FIELDS = ("ground_slope", "push_t", "push_dv", "W_hip_push")
+SUMMARY_FIELDS = ("k", "t_start", "x", "y", "tau", "u", "P", "theta0", "gamma0") + ENERGY_FIELDS \
+    + NOISE_SUMMARY_FIELDS
 SIMULATOR_NODE = "biped_simulator"
 #: the WalkerParams fields each node declares as ROS parameters (the simulator also declares
-#: every RunSettings field; the controller also ``integrator_step``)
+#: every RunSettings field; the controller also ``integrator_step``): the plant applies the
+#: impulse, torque, terrain and push noise, the controller sees the sensor noise (one seed)
 SIMULATOR_FIELDS = ("hip_mass", "foot_mass", "leg_length", "gravity", "strike_angle", "plant", "x0",
-                    "slope", "guard")
+                    "slope", "guard", "noise_impulse", "noise_torque", "noise_terrain",
+                    "noise_push", "noise_seed")
 CONTROLLER_FIELDS = ("torque_law", "impulse_gain_a", "impulse_offset_c", "strike_angle", "plant",
-                     "hip_mass", "foot_mass", "leg_length", "gravity", "slope", "guard")
+                     "hip_mass", "foot_mass", "leg_length", "gravity", "slope", "guard",
+                     "noise_sensor_theta", "noise_sensor_theta_dot", "noise_sensor_gamma",
+                     "noise_sensor_gamma_dot", "noise_seed")
 CONTROLLER_NODE = "biped_controller"
 RECORDER_NODE = "biped_recorder"
 #: the Foxglove live view (biped_sim.ros.foxglove_bridge): not one of the walk's nodes

@@ -16,6 +16,10 @@ parameters (``T = sqrt(l/g)``, :mod:`biped_sim.model.units`): rates ``w_n = w T`
   simulator's float sim time, so ``tau_k`` carries up to 1 ns of quantisation error in
   seconds, i.e. ``1e-9 / T`` normalised (3.13e-9 at l = 1 m, g = 9.8 m/s^2);
 - ``p_k``: ``heel_impulse_cmd`` stamped ``H_k``, ``vector.x``;
+- under noise (the record's ``noise_*``, :mod:`biped_sim.model.noise`) ``u_k`` and ``p_k`` are
+  what the plant applied, each command plus its draw (``strike_u``, the torque on each
+  ``heel_strike``'s effort, is the simulator's own word for it); the commands are ``u_cmd``,
+  ``p_cmd``;
 - ``x_{k+1}`` is the next step start (stamped ``H_k``). After the last completed step of a run
   the simulator publishes no further start state, so the last ``x``/``y`` are the impact map
   (3)-(4) applied to that step's ``heel_strike`` and ``heel_impulse_cmd`` (``x_last_source``).
@@ -41,7 +45,9 @@ import numpy as np
 from biped_sim.bag import cdr, contract
 from biped_sim.bag.format import BagError
 from biped_sim.bag.reader import Bag, iter_messages, open_bag
+from biped_sim.model.hybrid import turn_frame
 from biped_sim.model.impact import impact
+from biped_sim.model.noise import stream
 from biped_sim.model.params import WalkerParams, specs
 from biped_sim.model.units import NS_PER_S
 
@@ -94,7 +100,8 @@ class RecordedWalk:
     (n x 4: theta, theta_dot, gamma, gamma_dot) every step start, ``strike_ns`` / ``strikes``
     every pre-impact state, ``torque_ns`` / ``torque_u`` every ``u`` (NaN unless one finite-size
     effort), ``impulse_ns`` / ``impulse_p`` every ``p``. Per completed step ``k < steps``:
-    ``tau``, ``u``, ``p``, ``strike`` (steps x 4); per step start ``k <= steps``: ``x``, ``y``,
+    ``tau``, ``u``, ``p`` (what the plant applied), ``u_cmd``, ``p_cmd`` (the commands),
+    ``strike`` (steps x 4); per step start ``k <= steps``: ``x``, ``y``,
     ``theta0``, ``gamma0``. With ``samples=True``, ``sample_ns`` / ``sample_kind`` /
     ``sample_states`` hold every joint state (:data:`KIND_START`, :data:`KIND_SAMPLE`,
     :data:`KIND_STRIKE`) sorted by stamp, a strike before the start that shares its stamp.
@@ -107,6 +114,7 @@ class RecordedWalk:
     starts: np.ndarray
     strike_ns: np.ndarray
     strikes: np.ndarray
+    strike_u: np.ndarray     # the torque the plant applied, from each heel_strike's effort
     torque_ns: np.ndarray
     torque_u: np.ndarray
     impulse_ns: np.ndarray
@@ -126,6 +134,8 @@ class RecordedWalk:
     tau: Optional[np.ndarray] = None
     u: Optional[np.ndarray] = None
     p: Optional[np.ndarray] = None
+    u_cmd: Optional[np.ndarray] = None       # the controller's commands (u, p: what the plant
+    p_cmd: Optional[np.ndarray] = None       # applied, the same without noise)
     strike: Optional[np.ndarray] = None
     x_last_source: str = "joint_states step start"
     fell: Optional[bool] = None
@@ -228,9 +238,10 @@ def _read(bag: Bag, params: WalkerParams, samples: bool) -> _Streams:
                     out.starts_ns.append(stamp)
                     out.starts_v.extend((pos[0], vel[0] * T, pos[1], vel[1] * T))
             elif key == HS:
-                stamp, pos, vel, _ = pjs(d)
+                stamp, pos, vel, eff = pjs(d)
                 out.strike_ns.append(stamp)
-                out.strike_v.extend((pos[0], vel[0] * T, pos[1], vel[1] * T))
+                out.strike_v.extend((pos[0], vel[0] * T, pos[1], vel[1] * T,
+                                     eff[1] / torque_unit if len(eff) == 2 else math.nan))
                 if samples:
                     out.sample_ns.append(stamp)
                     out.sample_v.extend((KIND_STRIKE, pos[0], vel[0] * T, pos[1], vel[1] * T))
@@ -294,10 +305,11 @@ def values_at(t: np.ndarray, v: np.ndarray, keys: np.ndarray) -> np.ndarray:
 def _assemble(w: RecordedWalk) -> None:
     """The completed steps ``S_0 < H_0 = S_1 < H_1 = ...`` of ``w`` (module docstring)."""
     S, starts_t = _last_per_stamp(w.start_ns, w.starts)
-    H, strikes_t = _last_per_stamp(w.strike_ns, w.strikes)
+    H, strikes_t = _last_per_stamp(w.strike_ns, np.column_stack([w.strikes, w.strike_u]))
+    noise = stream(w.params, 0)
     nS, nH = int(S.size), int(H.size)
     A = np.empty((nS + 1, 4))                  # step starts (theta0, x, gamma0, y)
-    taus, us, ps = np.empty(nS), np.empty(nS), np.empty(nS)
+    taus, us, ps, applied = np.empty(nS), np.empty(nS), np.empty(nS), np.empty((nS, 2))
     pre = np.empty((nS, 4))
     T = w.params.time_scale
     hi = steps = 0
@@ -317,21 +329,27 @@ def _assemble(w: RecordedWalk) -> None:
         if p is None:
             break
         taus[k] = (h_ns - s_ns) / NS_PER_S / T
-        us[k], ps[k], pre[k] = u, p, strikes_t[hi]
+        us[k], ps[k], pre[k] = u, p, strikes_t[hi, :4]
+        applied[k] = (u, p) if noise is None else (noise.torque(u, k), noise.impulse(p, k))
         steps = k + 1
         if k + 1 < nS:
             if int(S[k + 1]) != h_ns:
                 w.notes.append(f"step {k + 1}: start stamp {int(S[k + 1])} ns differs from the "
                                f"heel strike {h_ns} ns")
         else:
-            A[k + 1] = impact(np.asarray(strikes_t[hi], dtype=float), p, w.params)  # (2)-(4)
+            A[k + 1] = impact(np.asarray(strikes_t[hi, :4], dtype=float), applied[k, 1],
+                              w.params)                                      # (2)-(4)
+            if noise is not None:                                           # its frame
+                A[k + 1] = turn_frame(A[k + 1], noise.ground_slope(w.params.slope, k + 1)
+                                      - noise.ground_slope(w.params.slope, k))
             w.x_last_source = ("impact map (3)-(4) on the last heel_strike and heel_impulse_cmd "
                                "(no step-start message follows the last completed step)")
     A = A[:steps + 1] if nS else A[:0]
     w.steps = steps
     w.theta0, w.x, w.gamma0, w.y = (A[:, i].copy() for i in range(4))
-    w.tau, w.u, w.p, w.strike = (taus[:steps].copy(), us[:steps].copy(), ps[:steps].copy(),
-                                 pre[:steps].copy())
+    w.tau, w.u_cmd, w.p_cmd, w.strike = (taus[:steps].copy(), us[:steps].copy(),
+                                         ps[:steps].copy(), pre[:steps].copy())
+    w.u, w.p = applied[:steps, 0].copy(), applied[:steps, 1].copy()
 
 
 def _outcome(w: RecordedWalk) -> None:
@@ -385,14 +403,15 @@ def rebuild_walk(bag: Union[Bag, str, os.PathLike], *, required: Sequence[str] =
     check_topics(bag, required)
     raw = _read(bag, params, samples)
     start_ns, starts = _sorted(raw.starts_ns, raw.starts_v, 4)
-    strike_ns, strikes = _sorted(raw.strike_ns, raw.strike_v, 4)
+    strike_ns, strikes = _sorted(raw.strike_ns, raw.strike_v, 5)   # state, applied torque
     torque_ns, torque_u = _sorted(raw.torque_ns, raw.torque_v, 1)
     impulse_ns, impulse_p = _sorted(raw.imp_ns, raw.imp_v, 1)
     summary = None
     if raw.summary_width:
         summary = np.frombuffer(raw.summaries, dtype=float).reshape(-1, raw.summary_width)
     w = RecordedWalk(bag=bag, params=params, other=other, start_ns=start_ns, starts=starts,
-                     strike_ns=strike_ns, strikes=strikes, torque_ns=torque_ns,
+                     strike_ns=strike_ns, strikes=strikes[:, :4].copy(),
+                     strike_u=strikes[:, 4].copy(), torque_ns=torque_ns,
                      torque_u=torque_u[:, 0], impulse_ns=impulse_ns, impulse_p=impulse_p[:, 0],
                      summary=summary, summary_labels=raw.summary_labels,
                      summary_skipped=raw.summary_skipped, final=raw.final,

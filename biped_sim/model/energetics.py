@@ -37,7 +37,9 @@ from the collision's geometry, not from (3), so the balance below checks (3) and
   foot is on the ground at the strike only if ``gamma- = -theta-`` (the exact law); otherwise
   this is the height the paper's map lets the new foot start from.
 
-Balance over step k (a test on every plant and law): ``E_{k+1} - E_k = W_p - L + W_g``.
+Balance over step k (a test on every plant and law): ``E_{k+1} - E_k = W_p - L + W_g``, plus
+the work of the step's random push on the hip under noise (:mod:`biped_sim.model.noise`; rough
+terrain gives each step its ground slope, and the frame turn between steps keeps ``E``).
 At a level-ground fixed point ``W_g = 0`` and the push-off work equals the collision loss.
 
 Step length ``s = sin(gamma-) - sin(theta-)`` (foot to foot, along the ground), speed
@@ -47,7 +49,7 @@ actuation work per weight ``m_H g`` (the model's moving mass; the feet vanish) a
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -56,51 +58,67 @@ from biped_sim.model.params import WalkerParams
 from biped_sim.model.plants import stance_potential
 
 PER_STEP = ("energy_start", "pushoff_work", "collision_loss", "impact_energy_change",
-            "gravity_work", "hip_work", "energy_next", "balance_residual", "step_length",
+            "gravity_work", "hip_work", "push_work", "energy_next", "balance_residual", "step_length",
             "step_time", "speed", "cost_of_transport")
 
 
-def potential(params: WalkerParams, theta: float) -> float:
-    """``V(theta)`` of the hip over its stance foot (units ``m_H g l``)."""
+def potential(params: WalkerParams, theta: float, slope: Optional[float] = None) -> float:
+    """``V(theta)`` of the hip over its stance foot (units ``m_H g l``) on the ground slope
+    ``slope`` (default ``params.slope``; rough terrain gives each step its own)."""
     if params.plant == "nonlinear":
-        return math.cos(theta - params.slope)
+        return math.cos(theta - (params.slope if slope is None else slope))
     return stance_potential(params.plant, theta)
 
 
-def energy(params: WalkerParams, state) -> float:
+def energy(params: WalkerParams, state, slope: Optional[float] = None) -> float:
     """``theta_dot^2 / 2 + V(theta)`` of a state ``(theta, theta_dot, gamma, gamma_dot)``."""
-    return 0.5 * float(state[1]) ** 2 + potential(params, float(state[0]))
+    return 0.5 * float(state[1]) ** 2 + potential(params, float(state[0]), slope)
 
 
 def step_energetics(params: WalkerParams, start, strike, nxt, u: float, p: float,
-                    tau: float) -> dict[str, float]:
-    """The module's quantities of one step (normalised), keys :data:`PER_STEP`."""
+                    tau: float, *, slope: Optional[float] = None,
+                    next_slope: Optional[float] = None, push_work: float = 0.0) -> dict[str, float]:
+    """The module's quantities of one step (normalised), keys :data:`PER_STEP`. Under noise
+    (:mod:`biped_sim.model.noise`): the step's ground ``slope``, the next step's (``nxt`` is in
+    its frame) and the work of the step's push on the hip, a term of the balance."""
     th_m, thd_m, ga_m = float(strike[0]), float(strike[1]), float(strike[2])
     beta_s = strike_angle_at(strike, params)
     p_hat = p / (params.leg_length * params.hip_mass)
     w_p = 0.5 * p_hat * p_hat
     loss = 0.5 * (thd_m * math.sin(beta_s) - p_hat * math.cos(beta_s)) ** 2
-    w_g = potential(params, ga_m) - potential(params, th_m)
+    w_g = potential(params, ga_m, slope) - potential(params, th_m, slope)
     w_hip = (params.foot_mass / params.hip_mass) * u * (
         (ga_m - th_m) - (float(start[2]) - float(start[0])))
-    e0, e1 = energy(params, start), energy(params, nxt)
+    e0 = energy(params, start, slope)
+    e1 = energy(params, nxt, slope if next_slope is None else next_slope)
     length = math.sin(ga_m) - math.sin(th_m)
     positive = w_p + max(w_hip, 0.0)
     return dict(energy_start=e0, pushoff_work=w_p, collision_loss=loss,
                 impact_energy_change=w_p - loss, gravity_work=w_g, hip_work=w_hip,
-                energy_next=e1, balance_residual=(e1 - e0) - (w_p - loss + w_g),
+                push_work=push_work, energy_next=e1,
+                balance_residual=(e1 - e0) - (w_p - loss + w_g + push_work),
                 step_length=length, step_time=tau, speed=length / tau if tau > 0 else math.nan,
                 cost_of_transport=positive / length if length > 0 else math.nan)
 
 
 def walk_energetics(params: WalkerParams, start: np.ndarray, strike: np.ndarray, u, p,
-                    tau) -> dict[str, Any]:
+                    tau, *, slopes=None, push_work=None) -> dict[str, Any]:
     """Per step (lists over the completed steps, keys :data:`PER_STEP`) and the walk's totals:
     work, distance, time, mean speed and cost of transport (total positive actuation work /
-    total distance). ``start`` has one row more than the steps (the next step's start)."""
+    total distance). ``start`` has one row more than the steps (the next step's start). Under
+    noise: the ground slope of every start row (one more than the steps) and each step's push's
+    work (``WalkResult.extra``)."""
     n = len(tau)
+
+    def noisy(k: int) -> dict[str, Any]:
+        if slopes is None and push_work is None:
+            return {}
+        sl = None if slopes is None else float(slopes[k])
+        return dict(slope=sl, next_slope=None if slopes is None else float(slopes[k + 1]),
+                    push_work=0.0 if push_work is None else float(push_work[k]))
+
     rows = [step_energetics(params, start[k], strike[k], start[k + 1], float(u[k]), float(p[k]),
-                            float(tau[k])) for k in range(n)]
+                            float(tau[k]), **noisy(k)) for k in range(n)]
     per_step = {key: [r[key] for r in rows] for key in PER_STEP}
     dist = float(sum(per_step["step_length"]))
     time = float(sum(per_step["step_time"]))
@@ -108,7 +126,8 @@ def walk_energetics(params: WalkerParams, start: np.ndarray, strike: np.ndarray,
     totals = dict(steps=n, pushoff_work=float(sum(per_step["pushoff_work"])),
                   collision_loss=float(sum(per_step["collision_loss"])),
                   gravity_work=float(sum(per_step["gravity_work"])),
-                  hip_work=float(sum(per_step["hip_work"])), positive_work=pos,
+                  hip_work=float(sum(per_step["hip_work"])),
+                  push_work=float(sum(per_step["push_work"])), positive_work=pos,
                   distance=dist, time=time,
                   speed=dist / time if time > 0 else None,
                   cost_of_transport=pos / dist if dist > 0 else None,
@@ -124,7 +143,8 @@ def to_si(params: WalkerParams, totals: dict[str, Any]) -> dict[str, Any]:
     """The totals in SI units: J, m, s, m/s (the cost of transport is dimensionless)."""
     e = params.hip_mass * params.gravity * params.leg_length
     out: dict[str, Any] = {}
-    for key in ("pushoff_work", "collision_loss", "gravity_work", "hip_work", "positive_work"):
+    for key in ("pushoff_work", "collision_loss", "gravity_work", "hip_work", "push_work",
+                "positive_work"):
         out[key + "_J"] = totals[key] * e
     out["distance_m"] = totals["distance"] * params.leg_length
     out["time_s"] = totals["time"] * params.time_scale
@@ -135,10 +155,10 @@ def to_si(params: WalkerParams, totals: dict[str, Any]) -> dict[str, Any]:
 
 
 def summary_row(params: WalkerParams, start, strike, nxt, u: float, p: float,
-                tau: float) -> list[float]:
+                tau: float, **noise: Any) -> list[float]:
     """The energetics of one step for ``step_summary`` (SI: J, J, J, J, m, m/s), in the order of
-    :data:`biped_sim.bag.contract.ENERGY_FIELDS`."""
-    r = step_energetics(params, start, strike, nxt, u, p, tau)
+    :data:`biped_sim.bag.contract.ENERGY_FIELDS` (``noise``: :func:`step_energetics`'s)."""
+    r = step_energetics(params, start, strike, nxt, u, p, tau, **noise)
     e = params.hip_mass * params.gravity * params.leg_length
     return [r["pushoff_work"] * e, r["collision_loss"] * e, r["hip_work"] * e,
             r["gravity_work"] * e, r["step_length"] * params.leg_length,

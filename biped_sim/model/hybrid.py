@@ -25,7 +25,7 @@ import numpy as np
 
 from biped_sim.model import integrator
 from biped_sim.model.impact import impact
-from biped_sim.model.noise import NoiseStream
+from biped_sim.model.noise import NoiseStream, stream
 from biped_sim.model.params import WalkerParams
 from biped_sim.model.plants import plant_id
 
@@ -51,6 +51,66 @@ def initial_state(params: WalkerParams, x0: Optional[float] = None) -> np.ndarra
 def guard_code(params: WalkerParams) -> int:
     """The kernel's code of ``params.guard``."""
     return integrator.GUARD_FIXED if params.guard == "fixed" else integrator.GUARD_FOOT
+
+
+def turn_frame(state: np.ndarray, d_alpha: float) -> np.ndarray:
+    """The state with its angles measured from a ground normal turned by ``d_alpha`` (rough
+    terrain, :mod:`biped_sim.model.noise`: the next step's ground is steeper by ``d_alpha``;
+    the absolute angles ``theta - alpha``, ``gamma - alpha`` and the rates do not change)."""
+    out = np.array(state, dtype=float)
+    out[0] += d_alpha
+    out[2] += d_alpha
+    return out
+
+
+def push_jump(state: np.ndarray, dv: float) -> np.ndarray:
+    """The state just after a push on the hip that changes its speed along the ground by ``dv``
+    (sqrt(g l), forward positive), in the model's limit ``m / m_H -> 0``:
+
+    - the stance foot holds, so the hip keeps only the push's part along its path (at right
+      angles to the stance leg): ``theta_dot += -dv cos(theta)`` (the hip's velocity is
+      ``-l theta_dot (cos theta, sin theta)``, :mod:`biped_sim.model.kinematics`);
+    - the swing foot's velocity at right angles to its leg does not jump (no impulsive hip
+      torque), so ``gamma_dot += d theta_dot cos(theta - gamma)``: the impulsive part of the
+      ``cos(theta - gamma) theta''`` term of (1).
+    """
+    out = np.array(state, dtype=float)
+    integrator._push_jump(out, float(dv))
+    return out
+
+
+@dataclass(frozen=True)
+class Push:
+    """The push of one step: when (from the step start, t_n), how much, the states around it."""
+
+    t: float
+    dv: float
+    before: np.ndarray
+    after: np.ndarray
+
+    @property
+    def work(self) -> float:
+        """The push's work on the hip, ``m_H g l`` units (its kinetic energy change)."""
+        return 0.5 * (float(self.after[1]) ** 2 - float(self.before[1]) ** 2)
+
+
+def noisy_swing(params: WalkerParams, start: np.ndarray, u: float, push: Optional[tuple[float, float]],
+                *, slope: float, step: float = integrator.DEFAULT_STEP,
+                t_max: float = integrator.DEFAULT_T_MAX) -> tuple[int, float, np.ndarray, Optional[Push]]:
+    """One swing phase on the ground slope ``slope`` with ``push`` = ``(U, dv)`` of
+    :meth:`biped_sim.model.noise.NoiseStream.push` (None: none): the push comes at ``U tau_0``,
+    ``tau_0`` the swing's duration without it, if that is before the strike. The kernel's
+    ``(status, tau, state)`` and the :class:`Push` (None when none came)."""
+    pid, beta, guard = plant_id(params.plant), params.strike_angle, guard_code(params)
+    status, tau, y = integrator.integrate_to_guard(pid, start, u, beta, step=step, t_max=t_max,
+                                                   guard=guard, slope=slope)
+    if push is None or not push[0] * tau < tau:
+        return int(status), float(tau), np.asarray(y[:4]), None
+    t_p, dv = push[0] * float(tau), push[1]
+    before = integrator.sample(pid, start, u, np.array([t_p]), step=step, slope=slope)[0]
+    status, tau, y = integrator.integrate_to_guard(pid, start, u, beta, step=step, t_max=t_max,
+                                                   guard=guard, slope=slope, push=(t_p, dv))
+    return int(status), float(tau), np.asarray(y[:4]), Push(t_p, dv, before, push_jump(before, dv))
 
 
 @dataclass
@@ -126,6 +186,35 @@ class WalkResult:
                     theta0=self.start[:, 0].tolist(), strike=self.strike.tolist())
 
 
+def _step(params: WalkerParams, s: np.ndarray, k: int, torque_law: TorqueLaw,
+          impulse_law: ImpulseLaw, noise: Optional[NoiseStream], alpha: float, step: float,
+          t_max: float):
+    """Step ``k`` of :func:`walk` from ``s`` on the ground slope ``alpha``: ``(strike, row,
+    next start)`` (row: tau, u, p, push time, dv, work), or the reason it cannot be walked."""
+    try:
+        u = float(torque_law(s if noise is None else noise.sensed(s, k), params))
+        if noise is not None:
+            u = noise.torque(u, k)
+    except StepInfeasible as exc:
+        return f"torque law {params.torque_law}: {exc}"
+    if not math.isfinite(u):
+        return f"torque law {params.torque_law} gave a non-finite torque u={u!r}"
+    status, tau, y, push = noisy_swing(params, s, u, None if noise is None else noise.push(k),
+                                       slope=alpha, step=step, t_max=t_max)
+    if status != integrator.STRIKE:
+        return Swing(status, tau, y).reason()
+    p = float(impulse_law(float(y[1]), params))
+    if noise is not None:
+        p = noise.impulse(p, k)
+    if not math.isfinite(p):
+        return f"impulse law gave a non-finite impulse p={p!r}"
+    nxt = impact(y, p, params)
+    if not np.all(np.isfinite(nxt)):
+        return "the impact map gave a non-finite state"
+    row = (tau, u, p) + ((push.t, push.dv, push.work) if push else (0.0, 0.0, 0.0))
+    return y, row, nxt
+
+
 def walk(params: WalkerParams, torque_law: TorqueLaw, impulse_law: ImpulseLaw, n_steps: int, *,
          x0: Optional[float] = None, start: Optional[np.ndarray] = None,
          step: float = integrator.DEFAULT_STEP, t_max: float = integrator.DEFAULT_T_MAX,
@@ -142,7 +231,11 @@ def walk(params: WalkerParams, torque_law: TorqueLaw, impulse_law: ImpulseLaw, n
         Start state of step 0; default :func:`initial_state` with ``x0``.
     noise : NoiseStream, optional
         :mod:`biped_sim.model.noise`: the law sees the sensed start state, the plant applies
-        the noisy torque and impulse; ``u`` and ``p`` of the result are what it applied.
+        the noisy torque and impulse; ``u`` and ``p`` of the result are what it applied. Each
+        step is walked on its ground slope (``start`` rows in that step's frame) with its push;
+        ``extra`` holds ``ground_slope`` per start row (the slope its frame is measured from:
+        step k's ground) and ``push_time``, ``push_dv``, ``push_work`` per step.
+        Default: walk 0 of ``Noise.of(params)`` when a noise field is on.
 
     Returns
     -------
@@ -152,57 +245,41 @@ def walk(params: WalkerParams, torque_law: TorqueLaw, impulse_law: ImpulseLaw, n
     """
     if n_steps < 0:
         raise ValueError(f"n_steps={n_steps!r} is not accepted: a whole number >= 0 is needed")
-    pid = plant_id(params.plant)
-    beta = params.strike_angle
-    guard, slope = guard_code(params), params.slope
+    if noise is None and params.noisy:
+        noise = stream(params, 0)
     starts = np.empty((n_steps + 1, 4))
     strikes = np.empty((n_steps, 4))
-    taus = np.empty(n_steps)
-    us = np.empty(n_steps)
-    ps = np.empty(n_steps)
+    rows = np.zeros((n_steps, 6))          # tau, u, p, push t, push dv, push work
+    frames = np.full(n_steps + 1, params.slope)    # the ground slope each start row is seen from
     s = initial_state(params, x0) if start is None else np.asarray(start, dtype=float).copy()
     starts[0] = s
     reason = None
+    alpha_prev = params.slope
     k = 0
     for k in range(n_steps):
-        try:
-            u = float(torque_law(s if noise is None else noise.sensed(s, k), params))
-            if noise is not None:
-                u = noise.torque(u, k)
-        except StepInfeasible as exc:
-            reason = f"torque law {params.torque_law}: {exc}"
+        alpha = alpha_prev if noise is None else noise.ground_slope(params.slope, k)
+        if k > 0 and alpha != alpha_prev:
+            s = starts[k] = turn_frame(s, alpha - alpha_prev)
+        frames[k] = alpha
+        out = _step(params, s, k, torque_law, impulse_law, noise, alpha, step, t_max)
+        if isinstance(out, str):
+            reason = out
             break
-        if not math.isfinite(u):
-            reason = f"torque law {params.torque_law} gave a non-finite torque u={u!r}"
-            break
-        status, tau, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max,
-                                                       guard=guard, slope=slope)
-        if status != integrator.STRIKE:
-            reason = Swing(int(status), float(tau), np.asarray(y[:4])).reason()
-            break
-        p = float(impulse_law(float(y[1]), params))
-        if noise is not None:
-            p = noise.impulse(p, k)
-        if not math.isfinite(p):
-            reason = f"impulse law gave a non-finite impulse p={p!r}"
-            break
-        nxt = impact(y[:4], p, params)
-        if not np.all(np.isfinite(nxt)):
-            reason = "the impact map gave a non-finite state"
-            break
-        strikes[k] = y[:4]
-        taus[k] = tau
-        us[k] = u
-        ps[k] = p
-        starts[k + 1] = nxt
-        s = nxt
+        strikes[k], rows[k], nxt = out
+        starts[k + 1] = s = nxt
+        frames[k + 1] = alpha_prev = alpha
         if progress is not None:
             progress(k + 1)
     else:
         k = n_steps
     walked = k
+    extra = {}
+    if noise is not None:
+        extra = dict(ground_slope=frames[:walked + 1].copy(), push_time=rows[:walked, 3].copy(),
+                     push_dv=rows[:walked, 4].copy(), push_work=rows[:walked, 5].copy())
     return WalkResult(params=params, start=starts[:walked + 1].copy(), strike=strikes[:walked].copy(),
-                      tau=taus[:walked].copy(), u=us[:walked].copy(), p=ps[:walked].copy(),
+                      tau=rows[:walked, 0].copy(), u=rows[:walked, 1].copy(),
+                      p=rows[:walked, 2].copy(), extra=extra,
                       fell=reason is not None, fall_step=walked if reason is not None else None,
                       fall_reason=(f"step {walked}: {reason}" if reason is not None else None),
                       steps_requested=n_steps)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
+from typing import Optional
 
 import numpy as np
 from numba import njit
@@ -150,7 +151,15 @@ def _guard_rate(guard, y):
 
 
 @njit(cache=True)
-def _integrate_to_guard(plant, y0, u, beta, guard, alpha, h, t_max, nsens, A, B):
+def _push_jump(y, dv):
+    """A push on the hip at this instant (:func:`biped_sim.model.hybrid.push_jump`)."""
+    dthd = -dv * math.cos(y[0])
+    y[1] += dthd
+    y[3] += dthd * math.cos(y[0] - y[2])
+
+
+@njit(cache=True)
+def _integrate_to_guard(plant, y0, u, beta, guard, alpha, h, t_max, nsens, A, B, t_push, dv):
     n = 4 + nsens
     K = np.empty((B.shape[0], n))
     ytmp = np.empty(n)
@@ -164,15 +173,19 @@ def _integrate_to_guard(plant, y0, u, beta, guard, alpha, h, t_max, nsens, A, B)
     if (guard == 0 and g <= 0.0) or (guard == 1 and y[0] <= 0.0):
         return START_PAST_GUARD, 0.0, y
     while t < t_max:
-        _rk_step(plant, y, u, alpha, h, nsens, A, B, K, ytmp, ynew)
+        hh = h
+        jump = t_push >= 0.0 and t <= t_push < t + h
+        if jump:
+            hh = t_push - t                 # land on the push's instant (a push at t = 0 too)
+        _rk_step(plant, y, u, alpha, hh, nsens, A, B, K, ytmp, ynew)
         if not _finite(ynew, n):
             return NOT_FINITE, t, y
         gnew = _guard(guard, ynew, beta)
-        if gnew <= 0.0 and (guard == 0 or (g > 0.0 and ynew[0] < 0.0)):
+        if hh > 0.0 and gnew <= 0.0 and (guard == 0 or (g > 0.0 and ynew[0] < 0.0)):
             # the guard lies inside this step: Newton on the step length, kept in (lo, hi)
             lo = 0.0
-            hi = h
-            dt = h * g / (g - gnew)
+            hi = hh
+            dt = hh * g / (g - gnew)
             for _ in range(60):
                 _rk_step(plant, y, u, alpha, dt, nsens, A, B, K, ytmp, yroot)
                 gt = _guard(guard, yroot, beta)
@@ -192,16 +205,19 @@ def _integrate_to_guard(plant, y0, u, beta, guard, alpha, h, t_max, nsens, A, B)
             if guard == 0 or yroot[0] < 0.0:
                 return STRIKE, t + dt, yroot.copy()
             # foot contact before midstance inside this step: scuffing, ignored
+        if jump:
+            _push_jump(ynew, dv)
+            t_push = -1.0
         if ynew[1] >= 0.0 and ynew[0] >= alpha:
             # moving backwards behind midstance (theta = alpha is upright on the slope):
             # theta'' has the sign of theta - alpha, no way back
-            return FELL_BACK, t + h, ynew.copy()
+            return FELL_BACK, t + hh, ynew.copy()
         if abs(ynew[0]) >= 0.5 * math.pi:
-            return HIP_DOWN, t + h, ynew.copy()
+            return HIP_DOWN, t + hh, ynew.copy()
         for j in range(n):
             y[j] = ynew[j]
         g = gnew
-        t += h
+        t += hh
     return TIMEOUT, t, y
 
 
@@ -231,7 +247,8 @@ def _sample(plant, y0, u, alpha, times, h, A, B, out):
 def integrate_to_guard(plant: int, state: np.ndarray, u: float, beta: float, *,
                        step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX,
                        sensitivity: bool = False, closed_form: bool = True,
-                       guard: int = GUARD_FIXED, slope: float = 0.0
+                       guard: int = GUARD_FIXED, slope: float = 0.0,
+                       push: Optional[tuple[float, float]] = None
                        ) -> tuple[int, float, np.ndarray]:
     """Integrate one swing phase from ``state`` until heel strike (the module's guards).
 
@@ -260,6 +277,10 @@ def integrate_to_guard(plant: int, state: np.ndarray, u: float, beta: float, *,
         (always the kernel).
     closed_form : bool
         Use the closed form on the linear plant (default); False forces the kernel.
+    push : (t, dv), optional
+        A push on the hip at ``t`` (normalised time from the start) changing the hip's speed
+        along the ground by ``dv`` (:func:`biped_sim.model.hybrid.push_jump`; always the
+        kernel, without ``sensitivity``).
 
     Returns
     -------
@@ -270,13 +291,17 @@ def integrate_to_guard(plant: int, state: np.ndarray, u: float, beta: float, *,
     state : ndarray, shape (4,) or (6,)
         Pre-impact state at the strike (or the last state reached).
     """
-    if plant == 0 and closed_form and not sensitivity and guard == GUARD_FIXED and slope == 0.0:
+    if push is not None and sensitivity:
+        raise ValueError("a push and the sensitivity together are not supported")
+    if plant == 0 and closed_form and not sensitivity and guard == GUARD_FIXED and slope == 0.0 \
+            and push is None:
         return _linear_to_guard(state, float(u), float(beta), float(t_max))
     nsens = 2 if sensitivity else 0
     y0 = np.zeros(4 + nsens)
     y0[:4] = state
+    t_push, dv = (-1.0, 0.0) if push is None else (float(push[0]), float(push[1]))
     return _integrate_to_guard(plant, y0, float(u), float(beta), int(guard), float(slope),
-                               float(step), float(t_max), nsens, _A, _B)
+                               float(step), float(t_max), nsens, _A, _B, t_push, dv)
 
 
 def _linear_to_guard(state: np.ndarray, u: float, beta: float, t_max: float):

@@ -6,7 +6,9 @@ hip: a foot sits at ``hip + l (sin phi, -cos phi)``. The stance foot is fixed at
 ``2 l sin(beta/2)`` ahead and becomes the next stance foot (impact map (2)).
 
 On a slope ``alpha`` (downhill along the walk) these are coordinates along the slope and along
-its normal; :func:`on_slope` turns them into the level world frame.
+its normal; :func:`on_slope` turns them into the level world frame. On rough terrain
+(:mod:`biped_sim.model.noise`) every step has its own slope: :func:`in_world` places a point of
+the step's frame from the stance foot's world position, and :func:`along_ground` moves along it.
 """
 from __future__ import annotations
 
@@ -37,3 +39,17 @@ def on_slope(x: float, z: float, slope: float) -> tuple[float, float]:
         return x, z
     c, s = math.cos(slope), math.sin(slope)
     return x * c + z * s, -x * s + z * c
+
+
+def along_ground(origin: tuple[float, float], distance: float, slope: float) -> tuple[float, float]:
+    """The world point ``distance`` along a ground of slope ``slope`` from ``origin`` (X, Z)."""
+    return origin[0] + distance * math.cos(slope), origin[1] - distance * math.sin(slope)
+
+
+def in_world(x: float, z: float, foot_x: float, foot_world: tuple[float, float],
+             slope: float) -> tuple[float, float]:
+    """World ``(X, Z)`` of the step-frame point ``(x, z)`` (x along the step's ground of slope
+    ``slope``, z along its normal) whose stance foot at ``(foot_x, 0)`` sits at ``foot_world``;
+    :func:`on_slope` when ``foot_world`` is ``on_slope(foot_x, 0, slope)``."""
+    X, Z = on_slope(x - foot_x, z, slope)
+    return foot_world[0] + X, foot_world[1] + Z

@@ -7,7 +7,16 @@ Per step k of walk i, with ``xi(seed, i, k, j)`` standard normal draws (componen
   noiseless ``p_k``; ``sigma_p`` in the paper's normalised impulse units, ``p = P sqrt(l/g)``);
 - hip torque (j = 4): the plant applies ``u_k + sigma_u xi`` for the whole step (same form);
 - sensor (j = 0..3): the torque law sees the step-start state plus ``sigma_s xi`` per component
-  ``(theta, theta_dot, gamma, gamma_dot)`` (rad, rad/t_n); the plant goes on from the true state.
+  ``(theta, theta_dot, gamma, gamma_dot)`` (rad, rad/t_n); the plant goes on from the true state;
+- rough terrain (j = 6): step k is walked on the ground slope ``alpha_k = slope + sigma_t xi``:
+  the line from its stance foot to its foothold (Byl & Tedrake's rough terrain, as a slope per
+  step). Angles are measured from the step's ground normal, so at the start of step k the state
+  turns by ``alpha_k - alpha_{k-1}`` (:func:`biped_sim.model.hybrid.turn_frame`; the absolute
+  angles ``theta - alpha`` are continuous); gravity along the slope as in (1) with ``slope``;
+- random pushes (j = 7): once per step a push changes the hip's speed along the ground by
+  ``sigma_h xi`` (sqrt(g l); forward positive) at ``t = U tau_0``, ``U`` uniform on (0, 1) (the
+  second normal of the same Box-Muller pair, through the normal CDF), ``tau_0`` the step's
+  duration without the push (:func:`biped_sim.model.hybrid.push_jump` has the jump).
 
 **The draws are counter-based**: ``xi(seed, i, k, j)`` is a pure function of its four integers
 (two SplitMix64 hashes of the counter, Box-Muller), so walk i is the same in any batch, on any
@@ -26,49 +35,53 @@ from typing import Optional, Sequence
 import numpy as np
 from numba import njit
 
-#: the bound on every sigma: beyond it a walk falls at once and only costs time
-MAX_SIGMA = 10.0
-
-
-def _check(name: str, v: float) -> float:
-    v = float(v)
-    if not (math.isfinite(v) and 0.0 <= v <= MAX_SIGMA):
-        raise ValueError(f"{name}={v!r} is not accepted: a standard deviation in [0, {MAX_SIGMA:g}]")
-    return v
+from biped_sim.model.params import (NOISE_FIELDS, SENSOR_NOISE_FIELDS, WalkerParams,
+                                    check_value)
 
 
 @dataclass(frozen=True)
 class Noise:
-    """Standard deviations of the module's noise sources and the seed of their generator."""
+    """Standard deviations of the module's noise sources and the seed of their generator
+    (the noise fields of :class:`~biped_sim.model.params.WalkerParams`, :meth:`of`)."""
 
     impulse: float = 0.0
     torque: float = 0.0
     sensor: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     seed: int = 0
+    terrain: float = 0.0
+    push: float = 0.0
 
     def __post_init__(self) -> None:
-        _check("noise_impulse", self.impulse)
-        _check("noise_torque", self.torque)
-        sensor = tuple(float(v) for v in self.sensor)
+        sensor = tuple(float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+                       for v in self.sensor)
         if len(sensor) != 4:
             raise ValueError(f"noise_sensor={self.sensor!r} is not accepted: four standard "
                              "deviations (theta, theta_dot, gamma, gamma_dot) are needed")
-        for i, v in enumerate(sensor):
-            _check(f"noise_sensor[{i}]", v)
         object.__setattr__(self, "sensor", sensor)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed={self.seed!r} is not accepted: a whole number >= 0")
+        for name, v in self.as_dict().items():
+            check_value(name, v)
+
+    @classmethod
+    def of(cls, params) -> "Noise":
+        """The noise of a :class:`~biped_sim.model.params.WalkerParams`."""
+        return cls(impulse=params.noise_impulse, torque=params.noise_torque,
+                   sensor=tuple(getattr(params, n) for n in SENSOR_NOISE_FIELDS),
+                   seed=params.noise_seed, terrain=params.noise_terrain, push=params.noise_push)
 
     @property
     def any(self) -> bool:
-        return bool(self.impulse or self.torque or any(self.sensor))
+        return bool(self.impulse or self.torque or any(self.sensor) or self.terrain or self.push)
 
     def as_dict(self) -> dict:
-        return dict(noise_impulse=self.impulse, noise_torque=self.torque,
-                    noise_sensor=list(self.sensor), seed=self.seed)
+        """The WalkerParams noise fields (:data:`~biped_sim.model.params.NOISE_FIELDS`)."""
+        out = dict(noise_impulse=self.impulse, noise_torque=self.torque,
+                   **dict(zip(SENSOR_NOISE_FIELDS, self.sensor)),
+                   noise_terrain=self.terrain, noise_push=self.push, noise_seed=self.seed)
+        assert tuple(out) == NOISE_FIELDS
+        return out
 
 
-SENSOR, TORQUE, IMPULSE = 0, 4, 5            # the components j of xi(seed, walk, step, j)
+SENSOR, TORQUE, IMPULSE, TERRAIN, PUSH = 0, 4, 5, 6, 7    # the components j of xi(seed, walk, step, j)
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
@@ -82,8 +95,9 @@ def _mix(z):
 
 
 @njit(cache=True)
-def xi(seed, walk, step, comp):
-    """The standard normal draw ``(seed, walk, step, comp)`` (all integers >= 0)."""
+def xi_pair(seed, walk, step, comp):
+    """The two independent standard normal draws ``(seed, walk, step, comp)`` of one Box-Muller
+    pair (all integers >= 0); :func:`xi` is the first."""
     key = _mix(np.uint64(seed) * _GOLDEN + np.uint64(1))
     key = _mix(key ^ (np.uint64(walk) * _GOLDEN))
     key = _mix(key ^ (np.uint64(step) * np.uint64(8) + np.uint64(comp)))
@@ -91,7 +105,14 @@ def xi(seed, walk, step, comp):
     h2 = _mix(key ^ np.uint64(0x8CB92BA72F3D8DD7))
     u1 = (np.float64(h1 >> np.uint64(11)) + 0.5) * 1.1102230246251565e-16   # (0, 1)
     u2 = np.float64(h2 >> np.uint64(11)) * 1.1102230246251565e-16            # [0, 1)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    r = math.sqrt(-2.0 * math.log(u1))
+    return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+
+
+@njit(cache=True)
+def xi(seed, walk, step, comp):
+    """The standard normal draw ``(seed, walk, step, comp)`` (all integers >= 0)."""
+    return xi_pair(seed, walk, step, comp)[0]
 
 
 @dataclass
@@ -119,9 +140,26 @@ class NoiseStream:
             return p
         return p + self.noise.impulse * xi(self.noise.seed, self.walk, k, IMPULSE)
 
+    def ground_slope(self, slope: float, k: int) -> float:
+        """The ground slope ``alpha_k`` step ``k`` is walked on (``slope``: the nominal one)."""
+        if not self.noise.terrain:
+            return slope
+        return slope + self.noise.terrain * xi(self.noise.seed, self.walk, k, TERRAIN)
 
-def stream(noise: Optional[Noise], walk_index: int = 0) -> Optional[NoiseStream]:
-    """The draws of walk ``walk_index`` under ``noise`` (None without noise)."""
+    def push(self, k: int) -> Optional[tuple[float, float]]:
+        """Step ``k``'s push: ``(U, dv)``, the fraction of the unpushed step time at which it
+        comes and the change of the hip's speed along the ground (None without pushes)."""
+        if not self.noise.push:
+            return None
+        z_dv, z_t = xi_pair(self.noise.seed, self.walk, k, PUSH)
+        return 0.5 * math.erfc(-z_t / math.sqrt(2.0)), self.noise.push * z_dv
+
+
+def stream(noise, walk_index: int = 0) -> Optional[NoiseStream]:
+    """The draws of walk ``walk_index`` under ``noise`` (a :class:`Noise`, or the noise fields of
+    a :class:`~biped_sim.model.params.WalkerParams`); None without noise."""
+    if isinstance(noise, WalkerParams):
+        noise = Noise.of(noise)
     if noise is None or not noise.any:
         return None
     return NoiseStream(noise, int(walk_index))

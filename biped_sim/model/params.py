@@ -48,6 +48,14 @@ GUARDS = ("fixed", "foot-contact")
 #: the walker of the seed paper: a fixed guard on level ground; its impulse law (6) is only
 #: stated for a > 0, c < 0, and its closed forms (13)-(24) need them
 PAPER_GUARD = "fixed"
+#: the bound on every noise standard deviation (beyond it a walk falls at once and only costs
+#: time), on the terrain's slope deviation (the slope's own range) and on the seed (int64)
+MAX_SIGMA, MAX_TERRAIN, MAX_SEED = 10.0, 0.5, 2 ** 63 - 1
+#: the noise fields of WalkerParams (:mod:`biped_sim.model.noise`), the sensor's in state order
+SENSOR_NOISE_FIELDS = ("noise_sensor_theta", "noise_sensor_theta_dot", "noise_sensor_gamma",
+                       "noise_sensor_gamma_dot")
+NOISE_FIELDS = ("noise_impulse", "noise_torque") + SENSOR_NOISE_FIELDS + (
+    "noise_terrain", "noise_push", "noise_seed")
 
 
 def _param(default: Any, description: str, unit: str, low: float | None = None,
@@ -129,12 +137,43 @@ class WalkerParams(_Table):
                         "foot-contact (Garcia 1998: the swing foot meets the ground, theta + gamma "
                         "= 0 with theta < 0; the inter-leg angle at strike is then a result)", "",
                         choices=GUARDS)
+    # -- noise (issue 13, biped_sim/model/noise.py): 0 is off; the simulator applies the
+    # impulse, torque, terrain and push noise, the controller sees the sensor noise
+    noise_impulse: float = _param(0.0, "std. dev. sigma_p of the push-off impulse the plant "
+                                  "applies, p + sigma_p xi_k (the controller commands p)",
+                                  "p", 0.0, MAX_SIGMA)
+    noise_torque: float = _param(0.0, "std. dev. of the hip torque the plant applies, u + sigma_u "
+                                 "xi_k, for the whole step", "u (u m g l in N m)", 0.0, MAX_SIGMA)
+    noise_sensor_theta: float = _param(0.0, "std. dev. of the sensor noise on theta0 the torque "
+                                       "law sees", "rad", 0.0, MAX_SIGMA)
+    noise_sensor_theta_dot: float = _param(0.0, "std. dev. of the sensor noise on theta_dot0 the "
+                                           "torque law sees", "rad/t_n", 0.0, MAX_SIGMA)
+    noise_sensor_gamma: float = _param(0.0, "std. dev. of the sensor noise on gamma0 the torque "
+                                       "law sees", "rad", 0.0, MAX_SIGMA)
+    noise_sensor_gamma_dot: float = _param(0.0, "std. dev. of the sensor noise on gamma_dot0 the "
+                                           "torque law sees", "rad/t_n", 0.0, MAX_SIGMA)
+    noise_terrain: float = _param(0.0, "rough terrain: std. dev. of each step's ground slope "
+                                  "about slope (the line from the stance foot to the next "
+                                  "foothold; Byl & Tedrake 2009); nonlinear plant only", "rad",
+                                  0.0, MAX_TERRAIN)
+    noise_push: float = _param(0.0, "random pushes: std. dev. of the change of the hip's speed "
+                               "along the ground by a push once per step, at a uniformly random "
+                               "time of the step", "sqrt(g l) (m/s over sqrt(g l))", 0.0,
+                               MAX_SIGMA)
+    noise_seed: int = _param(0, "seed of the noise (counter-based draws: the same seed gives the "
+                             "same noise on every run, worker and order)", "", 0, MAX_SEED,
+                             integer=True, flag="seed")
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.foot_mass >= self.hip_mass:
             raise ValueError(f"foot_mass={self.foot_mass!r} is not accepted: the model needs "
                              f"foot_mass < hip_mass={self.hip_mass!r} (m/m_H << 1)")
+        if self.noise_terrain != 0.0 and self.plant != "nonlinear":
+            raise ValueError(f"noise_terrain={self.noise_terrain!r} is not accepted with "
+                             f"plant={self.plant}: rough terrain is a slope per step, and the "
+                             "linear (7) and cubic (25) plants are level-ground expansions; it "
+                             "needs plant=nonlinear (or noise_terrain=0)")
         if self.slope != 0.0 and self.plant != "nonlinear":
             raise ValueError(f"slope={self.slope!r} is not accepted with plant={self.plant}: the "
                              "linear (7) and cubic (25) plants are the paper's level-ground "
@@ -152,6 +191,11 @@ class WalkerParams(_Table):
     def paper_walker(self) -> bool:
         """The seed paper's walker: the fixed guard on level ground (its (6) needs a > 0, c < 0)."""
         return self.guard == PAPER_GUARD and self.slope == 0.0
+
+    @property
+    def noisy(self) -> bool:
+        """Any noise source is on."""
+        return any(getattr(self, n) for n in NOISE_FIELDS if n != "noise_seed")
 
     @property
     def impulse_scale(self) -> float:
@@ -213,7 +257,8 @@ def range_text(name: str) -> str:
         return "one of " + ", ".join(s["choices"])
     lo = "(" if s["low_open"] else "["
     hi = ")" if s["high_open"] else "]"
-    return f"{'0 or ' if s['zero_ok'] else ''}{lo}{s['low']:g}, {s['high']:g}{hi}"
+    fmt = "d" if s["integer"] else "g"
+    return f"{'0 or ' if s['zero_ok'] else ''}{lo}{s['low']:{fmt}}, {s['high']:{fmt}}{hi}"
 
 
 def coerce(name: str, value: Any) -> Any:
@@ -224,6 +269,12 @@ def coerce(name: str, value: Any) -> Any:
     if isinstance(value, bool):
         raise ValueError(f"{name}={value!r} is not accepted: a number in {range_text(name)} is needed")
     if s["integer"]:
+        if isinstance(value, int):
+            return value
+        try:
+            return int(str(value).strip())          # exact: a seed has 19 digits
+        except (TypeError, ValueError):
+            pass
         try:
             f = float(value)
             if f == int(f):
@@ -251,6 +302,11 @@ def check_value(name: str, value: Any) -> None:
     if s["integer"] and not (isinstance(value, int) or float(value).is_integer()):
         raise ValueError(f"{name}={value!r} is not accepted: a whole number in {range_text(name)} "
                          "is needed")
+    if s["integer"] and isinstance(value, int):
+        if not s["low"] <= value <= s["high"]:          # exactly: float() rounds 2**63 - 1
+            raise ValueError(f"{name}={value!r} is not accepted: the range is {range_text(name)} "
+                             f"{s['unit']}".rstrip())
+        return
     v = float(value)
     if v != 0.0 and abs(v) < sys.float_info.min:
         # a subnormal float has lost precision; theory --c=-2.2e-311 failed in a root finder

@@ -28,7 +28,9 @@ import numpy as np
 from biped_sim.model import integrator, kinematics
 from biped_sim.model.energetics import summary_row
 from biped_sim.model.grid import swing_grid
-from biped_sim.model.hybrid import StepInfeasible, Swing, impact, initial_state, swing_phase
+from biped_sim.model.hybrid import (Push, StepInfeasible, Swing, impact, initial_state, noisy_swing,
+                                    turn_frame)
+from biped_sim.model.noise import stream
 from biped_sim.model.params import RunSettings, WalkerParams, check_sampling
 from biped_sim.model.plants import plant_id
 from biped_sim.model.units import NS_PER_S, Units
@@ -60,13 +62,16 @@ class SwingResult:
     strike : ndarray, shape (4,)
         Pre-impact state ``(theta, theta_dot, gamma, gamma_dot)`` (or the last state reached).
     u : float
-        The constant normalised hip torque of the step.
+        The constant normalised hip torque the plant applied (the command plus its noise).
+    push : Push, optional
+        The step's random push (:mod:`biped_sim.model.noise`), None without one.
     """
 
     status: int
     tau: float
     strike: np.ndarray
     u: float
+    push: Optional[Push] = None
 
     @property
     def ok(self) -> bool:
@@ -94,20 +99,31 @@ class StepRecord:
     t_start: float             # normalised sim time of the step start
     start: np.ndarray          # A_k, shape (4,)
     tau: float
-    u: float
+    u: float                   # the torque and the impulse the plant applied (noise included)
     p: float
     strike: np.ndarray         # pre-impact state, shape (4,)
-    next_state: np.ndarray     # A_{k+1} = impact map (5) of the pre-impact state
+    next_state: np.ndarray     # A_{k+1} = impact map (5) of the pre-impact state (in its frame)
+    slope: float = 0.0         # the ground slope of the step, and of the next (rough terrain)
+    next_slope: float = 0.0
+    push: Optional[Push] = None
 
     def summary(self, units: Units, params: WalkerParams) -> list[float]:
         """The ``step_summary`` row in SI units, in the order of ``contract.SUMMARY_FIELDS``:
         ``k, t_start [s], x [rad/s], y [rad/s], tau [s], u [N m], P [N s], theta0, gamma0``,
-        then the step's energetics (``contract.ENERGY_FIELDS``, :mod:`biped_sim.model.energetics`)."""
+        then the step's energetics (``contract.ENERGY_FIELDS``, :mod:`biped_sim.model.energetics`)
+        and its noise (``contract.NOISE_SUMMARY_FIELDS``: ground slope [rad], push time [s] from
+        the step start, the hip's speed change [m/s] and the push's work [J]; 0 without)."""
         T = units.time
         s = self.start
+        push = self.push
+        w = push.work if push else 0.0
+        e = params.hip_mass * params.gravity * params.leg_length
         return [float(self.k), self.t_start * T, s[1] / T, s[3] / T, self.tau * T,
                 self.u * units.torque, self.p * units.impulse, float(s[0]), float(s[2])] + (
-            summary_row(params, s, self.strike, self.next_state, self.u, self.p, self.tau))
+            summary_row(params, s, self.strike, self.next_state, self.u, self.p, self.tau,
+                        slope=self.slope, next_slope=self.next_slope, push_work=w)) + [
+            self.slope, push.t * T if push else 0.0,
+            push.dv * math.sqrt(params.gravity * params.leg_length) if push else 0.0, w * e]
 
 
 class StepSequencer:
@@ -130,8 +146,11 @@ class StepSequencer:
         self.k = 0
         self.t_n = 0.0                     # sim time of the step start, normalised
         self.state = initial_state(params)
-        self.foot_x = 0.0                  # stance foot position [m]
-        self.footprints: list[float] = [0.0]
+        self.foot_x = 0.0                  # stance foot position along the ground [m]
+        self.ground = (params.slope if self.noise is None       # the current step's ground
+                       else self.noise.ground_slope(params.slope, 0))   # slope [rad]
+        self.foot_world = (0.0, 0.0)       # the stance foot in the world frame (X, Z) [m]
+        self.footprints: list[tuple[float, float]] = [self.foot_world]
         self.phase = Phase.WAITING
         self.awaited_ns: Optional[int] = None
         self.swing: Optional[SwingResult] = None
@@ -140,6 +159,7 @@ class StepSequencer:
     def _set_model(self) -> None:
         self.units = Units.of(self.params)
         self.plant_index = plant_id(self.params.plant)
+        self.noise = stream(self.params, 0)     # None without noise
 
     # -- parameters ------------------------------------------------------------------
     def request_update(self, params: WalkerParams, settings: RunSettings) -> None:
@@ -184,16 +204,22 @@ class StepSequencer:
         The samples are the states at the ``joint_states`` and ``walker_markers`` grid points
         strictly inside the swing (:func:`biped_sim.model.grid.swing_grid`).
         """
-        sw = swing_phase(self.params, self.state, u, step=self.settings.integrator_step)
-        self.swing = SwingResult(sw.status, sw.tau, np.asarray(sw.strike, dtype=float), u)
-        points = swing_grid(self.t_n, sw.tau, self.units.time, self.settings.publish_rate,
+        k, noise, h = self.k, self.noise, self.settings.integrator_step
+        if noise is not None:
+            u = noise.torque(u, k)
+        status, tau, strike, push = noisy_swing(self.params, self.state, u,
+                                                None if noise is None else noise.push(k),
+                                                slope=self.ground, step=h)
+        self.swing = SwingResult(status, tau, np.asarray(strike, dtype=float), u, push)
+        points = swing_grid(self.t_n, tau, self.units.time, self.settings.publish_rate,
                             self.settings.marker_rate)
-        rows: list[list[float]] = []
-        if points:
-            rows = integrator.sample(self.plant_index, self.state, u,
-                                     np.array([p.t_rel for p in points]),
-                                     step=self.settings.integrator_step,
-                                     slope=self.params.slope).tolist()
+        times = np.array([p.t_rel for p in points])
+        cut = int(np.searchsorted(times, push.t)) if push else len(points)
+        rows = (integrator.sample(self.plant_index, self.state, u, times[:cut], step=h,
+                                  slope=self.ground).tolist() if cut else [])
+        if cut < len(points):           # after the push: from the pushed state
+            rows += integrator.sample(self.plant_index, push.after, u, times[cut:] - push.t,
+                                      step=h, slope=self.ground).tolist()
         self._queue = [Sample(p.ns, rows[i], p.joint) for i, p in enumerate(points)]
         self._queue.reverse()
         self.phase = Phase.PACING
@@ -227,7 +253,8 @@ class StepSequencer:
         return self._await(Phase.IMPULSE, self.stamp_ns(self.t_n + self.swing.tau))
 
     def impact(self, p: float) -> StepRecord:
-        """The impact map (2)-(5) with the normalised impulse ``p``: the completed step.
+        """The impact map (2)-(5) with the normalised impulse ``p`` (the command; the plant adds
+        its noise): the completed step, its next start in the next step's ground frame.
 
         Raises
         ------
@@ -236,18 +263,28 @@ class StepSequencer:
         """
         if not math.isfinite(p):
             raise StepInfeasible(f"impulse law gave a non-finite impulse p={p!r}")
-        sw = self.swing
+        sw, noise = self.swing, self.noise
+        if noise is not None:
+            p = noise.impulse(p, self.k)
         nxt = impact(sw.strike, p, self.params)
         if not np.all(np.isfinite(nxt)):
             raise StepInfeasible("the impact map gave a non-finite state")
-        return StepRecord(self.k, self.t_n, self.state, sw.tau, sw.u, p, sw.strike, nxt)
+        nxt_slope = self.ground if noise is None else noise.ground_slope(self.params.slope,
+                                                                         self.k + 1)
+        if nxt_slope != self.ground:
+            nxt = turn_frame(nxt, nxt_slope - self.ground)
+        return StepRecord(self.k, self.t_n, self.state, sw.tau, sw.u, p, sw.strike, nxt,
+                          self.ground, nxt_slope, sw.push)
 
     def advance(self, record: StepRecord) -> None:
         """Step ``k`` is done: the stance foot moves to the swing foot, ``k + 1`` starts."""
         y = record.strike
-        self.foot_x = kinematics.next_stance_foot(float(y[0]), float(y[2]), self.foot_x,
-                                                  self.params.leg_length)
-        self.footprints = (self.footprints + [self.foot_x])[-FOOTPRINTS:]
+        x_new = kinematics.next_stance_foot(float(y[0]), float(y[2]), self.foot_x,
+                                            self.params.leg_length)
+        self.foot_world = kinematics.along_ground(self.foot_world, x_new - self.foot_x,
+                                                  record.slope)
+        self.foot_x, self.ground = x_new, record.next_slope
+        self.footprints = (self.footprints + [self.foot_world])[-FOOTPRINTS:]
         self.k += 1
         self.t_n += record.tau
         self.state = record.next_state

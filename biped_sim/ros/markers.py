@@ -1,6 +1,7 @@
 """``walker_markers``: the walker drawn in the ``world`` frame as a ``MarkerArray``.
 
-Four markers (ns / id): ``ground`` 0 (a line under the hip), ``legs`` 1 (stance leg, then swing
+Four markers (ns / id): ``ground`` 0 (a line under the hip: the step's ground, on rough
+terrain its own slope through its stance foot), ``legs`` 1 (stance leg, then swing
 leg, coloured by which leg stands), ``hip`` 2 (a sphere), ``footprints`` 3 (the last
 :data:`~biped_sim.model.sequencer.FOOTPRINTS` stance foot positions). The positions come from
 :mod:`biped_sim.model.kinematics`; the messages are built once and updated in place.
@@ -52,9 +53,12 @@ class WalkerMarkers:
         self._colored_step = -1
 
     def update(self, ns: int, state: Sequence[float], *, k: int, foot_x: float,
-               footprints: Sequence[float], leg_length: float, slope: float = 0.0) -> MarkerArray:
+               foot_world: tuple[float, float], footprints: Sequence[tuple[float, float]],
+               leg_length: float, slope: float = 0.0) -> MarkerArray:
         """The array at sim time ``ns`` for the state of step ``k`` (stance foot at ``foot_x``
-        along the ground, which falls by ``slope`` rad along the walk).
+        along the step's ground, at ``foot_world`` (X, Z) in the world; the ground falls by
+        ``slope`` rad along the walk: the step's own on rough terrain; ``footprints`` in the
+        world frame).
 
         Leg colours and footprints change only when ``k`` does.
         """
@@ -63,19 +67,22 @@ class WalkerMarkers:
         sx, sz = kinematics.swing_foot(th, ga, foot_x, leg_length)
         for m in self.markers:
             node_support.set_stamp(m.header.stamp, ns)
+
+        def world(x: float, z: float) -> tuple[float, float]:
+            return kinematics.in_world(x, z, foot_x, foot_world, slope)
+
         g0, g1 = self.ground.points
-        g0.x, g0.z = kinematics.on_slope(hx - 3.0, 0.0, slope)
-        g1.x, g1.z = kinematics.on_slope(hx + 3.0, 0.0, slope)
+        g0.x, g0.z = world(hx - 3.0, 0.0)
+        g1.x, g1.z = world(hx + 3.0, 0.0)
         p0, p1, p2, p3 = self.legs.points
-        p0.x, p0.z = kinematics.on_slope(foot_x, 0.0, slope)
-        hx, hz = kinematics.on_slope(hx, hz, slope)
+        p0.x, p0.z = foot_world
+        hx, hz = world(hx, hz)
         p1.x, p1.z, p2.x, p2.z = hx, hz, hx, hz
-        p3.x, p3.z = kinematics.on_slope(sx, sz, slope)
+        p3.x, p3.z = world(sx, sz)
         if self._colored_step != k:
             stance, swing = LEG_COLORS[k % 2], LEG_COLORS[(k + 1) % 2]
             self.legs.colors = [stance, stance, swing, swing]
-            self.feet.points = [Point(x=X, z=Z + 0.005) for X, Z in
-                                (kinematics.on_slope(x, 0.0, slope) for x in footprints[-FOOTPRINTS:])]
+            self.feet.points = [Point(x=X, z=Z + 0.005) for X, Z in footprints[-FOOTPRINTS:]]
             self._colored_step = k
         self.hip.pose.position.x, self.hip.pose.position.z = hx, hz
         return self.array

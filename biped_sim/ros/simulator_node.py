@@ -199,8 +199,8 @@ class SimulatorNode(Node):
     def _markers(self, ns: int, state) -> None:
         seq = self.seq
         self._pub(contract.MARKERS, self.walker_markers.update(
-            ns, state, k=seq.k, foot_x=seq.foot_x, footprints=seq.footprints,
-            leg_length=seq.params.leg_length, slope=seq.params.slope))
+            ns, state, k=seq.k, foot_x=seq.foot_x, foot_world=seq.foot_world,
+            footprints=seq.footprints, leg_length=seq.params.leg_length, slope=seq.ground))
 
     def _summary(self, record: StepRecord) -> None:
         msg = Float64MultiArray()

@@ -75,6 +75,10 @@ EXPECT: dict[str, Expect] = {
     "biped-walk mfpt --plant nonlinear --law exact --noise-impulse 0.03 --noise-sensor 0.001 "
     "--walks 20 --max-steps 2000": Expect(0, "Markov chain: not computed"),
     "biped-walk classics --json": Expect(0, check=_json_key("rows")),
+    "biped-walk basins": Expect(0, "x0 in (-0.216529186018, -0.2)"),
+    "biped-walk basins --law paper --plane offsets --json":
+        Expect(0, '"fractions": {"converged": 0.0, "fell": 1.0, "other": 0.0}',
+               check=_json_key("planes")),
     "biped-walk run --steps 50 --law exact --bag /tmp/walk.mcap": Expect(0, "done"),
     "biped-walk run --steps 50 --bag /tmp/paper.mcap": Expect(3, "at step 13"),
     "biped-walk run --params-file msg_configs/paper_period1.yaml --bag /tmp/p1.mcap": Expect(0, "done"),

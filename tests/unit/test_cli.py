@@ -117,7 +117,8 @@ def test_every_command_is_a_module_with_name_add_parser_and_main():
     from biped_sim.app.cli import main as cli_main
     names = [command.NAME for command in cli_main.COMMANDS]
     assert names == ["theory", "simulate", "floquet", "run", "table", "info", "analyze",
-                     "report", "bifurcation", "replay", "figures", "classics", "mfpt", "sweep"], names
+                     "report", "bifurcation", "replay", "figures", "classics", "mfpt", "sweep",
+                     "basins"], names
     for command in cli_main.COMMANDS:
         assert command.__name__ == f"biped_sim.app.cli.{command.NAME}", command.__name__
         assert callable(command.add_parser) and callable(command.main), command.NAME

@@ -77,3 +77,21 @@ def test_torque_law_lookup():
     assert torque_law("exact") is exact_torque
     with pytest.raises(ValueError, match="torque_law='pid'"):
         torque_law("pid")
+
+
+@pytest.mark.parametrize("plant", ["cubic", "nonlinear"])
+@pytest.mark.parametrize("x0", [-0.2001, -0.2003, -0.2008])
+def test_exact_torque_near_midstance_where_newton_alone_fails(plant, x0):
+    """Slow steps just past the midstance limit: the swing is long and gamma-(u) far from
+    affine, so Newton's method from the linear guess ran away (-0.2001: to u = 17.3 on the
+    nonlinear plant; the cubic one's state became non-finite). The bracket and Brent's method
+    find the torque, checked on the plant's own integrator: gamma- = +beta/2 to 1e-14."""
+    from biped_sim.model import integrator as integ
+    from biped_sim.model.hybrid import initial_state
+    from biped_sim.model.plants import plant_id
+    P = WalkerParams(plant=plant, torque_law="exact")
+    s = initial_state(P, x0)
+    u = exact_torque(s, P)
+    status, _, y = integ.integrate_to_guard(plant_id(plant), s, u, P.strike_angle)
+    assert status == integ.STRIKE and abs(y[2] - 0.5 * P.strike_angle) <= 1e-14
+    assert 0.0 < u < 1.0

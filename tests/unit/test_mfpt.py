@@ -124,7 +124,7 @@ def test_mfpt_json_keys_of_the_issue():
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--noise-impulse", "-1"], "--noise-impulse"),
+    (["--noise-impulse", "-1"], "noise_impulse"),
     (["--noise-sensor", "a,b"], "--noise-sensor 'a,b'"),
     (["--noise-sensor", "0.1,0.1"], "four"),
     (["--walks", "0"], "--walks"),

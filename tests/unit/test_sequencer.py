@@ -107,7 +107,7 @@ def test_the_sequence_walks_the_reference_walk(plant, law):
     assert np.array_equal(seq.state, ref.start[-1]), "the same arithmetic: equal bit for bit"
     assert seq.t_n == pytest.approx(float(np.sum(ref.tau)), rel=1e-15)
     assert stamps and stamps == sorted(stamps), "the samples of the whole walk in stamp order"
-    assert len(seq.footprints) == FOOTPRINTS and seq.footprints[-1] == seq.foot_x > 0.0
+    assert len(seq.footprints) == FOOTPRINTS and seq.footprints[-1] == (seq.foot_x, 0.0) and seq.foot_x > 0.0
 
 
 def test_samples_are_the_integrated_states_on_the_grid_and_pace_by_sim_time():

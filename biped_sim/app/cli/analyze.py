@@ -113,9 +113,28 @@ def format_report(a: Analysis) -> str:
                      + ", ".join(f"{k} {_g(v, '.2e')}" for k, v in c["energy_max_abs_diff"].items()))
     from biped_sim.app.cli.simulate import energetics_line
     L.append(energetics_line(a.energetics()))
+    L.extend(noise_lines(a.noise))
     for note in a.notes:
         L.append(f"note: {note}")
     return "\n".join(L)
+
+
+def noise_lines(noise: dict) -> list[str]:
+    """The noise the walk ran with and what the bag shows of it
+    (:func:`biped_sim.app.noise_report.noise_report`)."""
+    if not noise.get("on"):
+        return ["noise: none (every noise_* parameter is 0)"]
+    on = {k: v for k, v in noise["parameters"].items() if v and k != "noise_seed"}
+    L = [f"noise (seed {noise['seed']}): " + ", ".join(f"{k} {v:g}" for k, v in on.items())]
+    for name, c in noise["sources"].items():
+        extra = "".join(f", {k.replace('_', ' ')} {_g(c[k], '.2e')}" for k in
+                        ("frame_turn_max_abs_diff", "max_abs_diff_without_draws") if k in c)
+        ratio = c.get("std_over_sigma")
+        L.append(f"  {name}: bag against the draws, max |difference| "
+                 f"{_g(c['max_abs_diff_from_draws'], '.2e')}{extra}"
+                 + (f"; std of the bag's deviations / sigma = {ratio:.3f} over {c['steps']} steps"
+                    if ratio is not None else "") + f" ({c['how']})")
+    return L
 
 
 def main(args: argparse.Namespace) -> int:

@@ -15,7 +15,7 @@ import sys
 from typing import Any, Optional
 
 from biped_sim.app.cliutil import number
-from biped_sim.model.params import WalkerParams, range_text, spec, specs
+from biped_sim.model.params import NOISE_FIELDS, WalkerParams, range_text, spec, specs
 
 EXAMPLES = {
     "theory": """examples:
@@ -62,6 +62,9 @@ EXAMPLES = {
     "classics": """examples:
   biped-walk classics            # Garcia 1998's gaits and slopes, Kuo 2002's push-off energetics
   biped-walk classics --json""",
+    "basins": """examples:
+  biped-walk basins                                      # exact law: (13)'s interval, both grids (~5 s)
+  biped-walk basins --law paper --plane offsets --json   # the paper's (11)-(12): every start falls""",
     "bifurcation": """examples:
   biped-walk bifurcation --param a --min 0.5 --max 300 --n 600 --out fig8.png   # the paper's Fig 8
   biped-walk bifurcation --param a --min 110 --max 200 --n 400 --plant nonlinear --law exact --json
@@ -137,10 +140,17 @@ def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str
             if getattr(args, s["name"], None) is not None}
 
 
-def params_from_args(args: argparse.Namespace) -> WalkerParams:
+def params_from_args(args: argparse.Namespace, noise: bool = False) -> WalkerParams:
     """The walker parameters of the flags given (the paper's values for the others); a
-    ValueError naming the field, its value and the accepted range for a bad one."""
-    return WalkerParams.from_mapping(table_args(args))
+    ValueError naming the field, its value and the accepted range for a bad one, and, unless
+    the command walks with ``noise``, for a noise flag (the analyses are of the noiseless walker)."""
+    params = WalkerParams.from_mapping(table_args(args))
+    if not noise and params.noisy:
+        on = [f"--{n.replace('_', '-')}" for n in NOISE_FIELDS if n != "noise_seed" and
+              getattr(params, n)]
+        raise ValueError(f"{', '.join(on)} is not accepted here: this command analyses the "
+                         "noiseless walker; the noisy walk is biped-walk simulate, run or mfpt")
+    return params
 
 
 steps_type = number(int, 0, 10_000_000)           # steps, transients, kept iterates

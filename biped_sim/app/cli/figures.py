@@ -32,7 +32,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     add("--publish-rate", type=float, default=100.0,
         help="joint_states rate of the recorded walks, Hz sim time (default 100)")
     add("--only", default=None, metavar="NAMES", help="comma-separated subset of "
-        "fig6,fig7,fig8,fig9,fig10,fig11,fig12,cobweb,stick (default all)")
+        "fig6,fig7,fig8,fig9,fig10,fig11,fig12,cobweb,stick,cot,basins,mfpt_sigma,mfpt_map "
+        "(default all)")
     return parser
 
 

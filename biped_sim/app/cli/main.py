@@ -13,14 +13,14 @@ import os
 import sys
 from typing import Optional, Sequence
 
-from biped_sim.app.cli import (analyze, bifurcation, classics, figures, floquet, info, mfpt,
-                               replay, report, run, simulate, sweep, table, theory)
+from biped_sim.app.cli import (analyze, basins, bifurcation, classics, figures, floquet, info,
+                               mfpt, replay, report, run, simulate, sweep, table, theory)
 from biped_sim.app.cli.common import EXAMPLES, Parser
 from biped_sim.ros.environment import setup_environment
 
 #: the commands, in the order of ``biped-walk --help``
 COMMANDS = (theory, simulate, floquet, run, table, info, analyze, report, bifurcation, replay,
-            figures, classics, mfpt, sweep)
+            figures, classics, mfpt, sweep, basins)
 
 
 def build_parser() -> argparse.ArgumentParser:

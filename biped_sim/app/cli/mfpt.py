@@ -7,31 +7,26 @@ from typing import Any
 
 from biped_sim.app.cliutil import CountProgress, json_text, number
 from biped_sim.app.cli.common import add_command, params_from_args, usage_error
-from biped_sim.model.noise import MAX_SIGMA, Noise, parse_sensor
+from biped_sim.model.noise import Noise, parse_sensor
+from biped_sim.model.params import SENSOR_NOISE_FIELDS
 
 NAME = "mfpt"
-sigma_type = number(float, 0.0, MAX_SIGMA)
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``mfpt`` (walker flags, noise, walks, cap, seed, ``--json``)."""
     parser = add_command(sub, NAME, "mean first-passage time of a noisy walk: Monte Carlo and "
                          "the Markov chain of the stochastic stride map", json_help="print JSON")
-    g = parser.add_argument_group("noise and sampling (biped_sim/model/noise.py)")
-    g.add_argument("--noise-impulse", type=sigma_type, default=0.0, metavar="SIGMA",
-                   help="std. dev. of the applied push-off impulse, in p units (p = P sqrt(l/g))")
-    g.add_argument("--noise-torque", type=sigma_type, default=0.0, metavar="SIGMA",
-                   help="std. dev. of the applied hip torque, per step, in u units")
-    g.add_argument("--noise-sensor", default="0", metavar="S[,S,S,S]",
-                   help="std. dev. of the step-start state the torque law sees: one for all four "
+    g = parser.add_argument_group("noise and sampling (biped_sim/model/noise.py; the noise_* "
+                                  "flags above)")
+    g.add_argument("--noise-sensor", default=None, metavar="S[,S,S,S]",
+                   help="the four --noise-sensor-* at once: one std. dev. for all four "
                         "components or theta, theta_dot, gamma, gamma_dot (rad, rad/t_n)")
     g.add_argument("--walks", type=number(int, 1, 10_000_000), default=4000,
                    help="Monte Carlo walks (default 4000)")
     g.add_argument("--max-steps", type=number(int, 1, 100_000_000), default=100_000,
                    help="cap on the steps of one walk; a walk still going there is censored "
                         "(default 100000)")
-    g.add_argument("--seed", type=number(int, 0, 2 ** 63 - 1), default=0,
-                   help="seed of the noise (walk i draws from PCG64 (seed, i); default 0)")
     g.add_argument("--cells", type=number(int, 10, 20_000), default=2000,
                    help="cells of the Markov chain's grid (default 2000)")
     return parser
@@ -40,9 +35,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def main(args: argparse.Namespace) -> int:
     """Print both estimates and how they were made."""
     try:
-        params = params_from_args(args)
-        noise = Noise(impulse=args.noise_impulse, torque=args.noise_torque,
-                      sensor=parse_sensor(args.noise_sensor), seed=args.seed)
+        if args.noise_sensor is not None:
+            given = [n for n in SENSOR_NOISE_FIELDS if getattr(args, n) is not None]
+            if given:
+                raise ValueError(f"--noise-sensor and --{given[0].replace('_', '-')} are not "
+                                 "accepted together: give the four at once or one by one")
+            for n, v in zip(SENSOR_NOISE_FIELDS, parse_sensor(args.noise_sensor)):
+                setattr(args, n, v)
+        params = params_from_args(args, noise=True)
+        noise = Noise.of(params)
     except ValueError as exc:
         return usage_error(exc)
     from biped_sim.app.mfpt import mfpt, ratio_text
@@ -56,7 +57,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     ci = out["mfpt_ci"]
     print(f"plant={params.plant} law={params.torque_law} noise: impulse {noise.impulse:g}, torque "
-          f"{noise.torque:g}, sensor {', '.join(f'{v:g}' for v in noise.sensor)}; seed {noise.seed}")
+          f"{noise.torque:g}, sensor {', '.join(f'{v:g}' for v in noise.sensor)}, terrain "
+          f"{noise.terrain:g}, push {noise.push:g}; seed {noise.seed}")
     print(f"start: {out['start_note']}: {', '.join(f'{v:.10g}' for v in out['start'])}")
     print(f"Monte Carlo ({out['monte_carlo_path']}; {out['walks']} walks, {out['falls']} fell, "
           f"{out['censored']} censored at {out['max_steps']} steps, {out['monte_carlo_s']} s):")

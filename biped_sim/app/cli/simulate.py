@@ -25,19 +25,24 @@ def main(args: argparse.Namespace) -> int:
     """Walk ``args.steps`` steps (:func:`biped_sim.model.hybrid.walk`); print the stride
     quantities ``x_k, tau_k, u_k, p_k`` (the first and last ten) and the end or the fall."""
     try:
-        params = params_from_args(args)
+        params = params_from_args(args, noise=True)
     except ValueError as exc:
         return usage_error(exc)
     from biped_controller.laws import impulse, torque_law     # numba: lazy (common.py docstring)
     from biped_sim.model import integrator
     from biped_sim.model.hybrid import walk
+    from biped_sim.model.noise import Noise
+    import numpy as np
     steps = args.steps
     r = walk(params, torque_law(params.torque_law), impulse, steps,
              step=args.step_size or integrator.DEFAULT_STEP)
     from biped_sim.model.energetics import walk_energetics
-    en = walk_energetics(params, r.start, r.strike, r.u, r.p, r.tau)
+    en = walk_energetics(params, r.start, r.strike, r.u, r.p, r.tau,
+                         slopes=r.extra.get("ground_slope"), push_work=r.extra.get("push_work"))
     if args.json:
-        print(json_text(dict(r.to_json(), parameters=params.as_dict(), energetics=en)))
+        noise = {k: np.asarray(v).tolist() for k, v in r.extra.items()}
+        print(json_text(dict(r.to_json(), parameters=params.as_dict(), energetics=en,
+                             noise=dict(Noise.of(params).as_dict(), **noise))))
         return 0
     print(f"plant={params.plant} law={params.torque_law} x0={params.x0:g}: "
           f"walked {r.steps_walked} of {steps} steps")

@@ -11,7 +11,7 @@ import numpy as np
 
 from biped_sim.app.cliutil import CountProgress, json_text, number
 from biped_sim.app.cli.common import EXAMPLES, usage_error
-from biped_sim.model.noise import MAX_SIGMA
+from biped_sim.model.params import MAX_SIGMA
 
 NAME = "sweep"
 
