@@ -35,6 +35,9 @@ def stride_map_holds(params: WalkerParams, noise: noise_mod.Noise) -> Optional[s
         return "the stride map (13) is the paper's walker's (guard fixed, slope 0)"
     if params.torque_law != "exact":
         return f"only the exact law keeps every step on (13) (law {params.torque_law})"
+    if params.plant == "cubic":
+        return ("on the cubic plant (25) the slowest walkable steps have no exact torque (its "
+                "swing leg runs away on the long swing), so the walk leaves (13) near midstance")
     if noise.torque or any(noise.sensor) or noise.terrain or noise.push:
         return ("torque, sensor, terrain or push noise moves the walk off (13) (impulse noise "
                 "only)")

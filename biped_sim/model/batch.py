@@ -1,14 +1,17 @@
 """The batched Monte Carlo walker: many noisy walks of the stride map (13) at once (issue 13).
 
-Under the ``exact`` law every plant walks the stride map (13) exactly (the swing leg is placed
-at ``+beta/2`` at the strike, and the stance energy is symmetric, so ``theta_dot- = x_k``), and
+Under the ``exact`` law a plant walks the stride map (13) exactly wherever the law has a torque
+(the swing leg is placed at ``+beta/2`` at the strike, and the stance energy is symmetric, so
+``theta_dot- = x_k``): every walkable step of the linear and the nonlinear plant (the latter
+with the law's bracketed fallback near midstance), not the cubic plant's slowest steps, whose
+swing leg runs away (:func:`biped_sim.app.mfpt.stride_map_holds`); and
 the impulse noise of :mod:`biped_sim.model.noise` enters (3) additively:
 
     x_{k+1} = cos(beta) x_k + S (a x_k^2 + c + sigma_p xi_k),   S = sin(beta) / (l m_H)
 
 A step from ``x_k`` can be walked iff ``x_k < -x_crit`` (the plant's midstance speed,
 :func:`biped_sim.model.plants.midstance_speed`; (16) on the linear plant). So for impulse noise
-alone this kernel *is* the hybrid walker of those laws and plants, step for step: walk i draws
+alone this kernel *is* the hybrid walker of that law on those plants, step for step: walk i draws
 its ``xi_k`` from the same counter-based draws ``xi(seed, i, k, impulse)`` as
 :func:`biped_sim.model.noise.stream` (test ``test_batched_walker_equals_the_hybrid_walker``).
 """

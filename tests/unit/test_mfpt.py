@@ -27,15 +27,34 @@ P = WalkerParams(torque_law="exact")
 X01 = fixed_points(P)[0]
 
 
-def test_batched_walker_equals_the_hybrid_walker():
+@pytest.mark.parametrize("plant,walks", [("linear", 40), ("nonlinear", 25)])
+def test_batched_walker_equals_the_hybrid_walker(plant, walks):
     """Same streams, same walks: the numba stride map is the hybrid walker under the exact law
-    with impulse noise (every walk's steps to its fall, or to the cap)."""
+    with impulse noise (every walk's steps to its fall, or to the cap). On the nonlinear plant
+    it needs the exact law's bracketed fallback near midstance (Newton's method alone fell
+    early in 62 of 200 walks at sigma_p = 0.03); 200 walks there: all equal."""
+    prm = P.replace(plant=plant)
     noise = Noise(impulse=0.05, seed=7)
     start = np.array([0.2, X01, -0.2, np.cos(0.4) * X01])
-    a_steps, a_fell = first_passage(P, noise, 40, 60, X01)
-    b_steps, b_fell = hybrid_first_passage(P, noise, 40, 60, start)
+    a_steps, a_fell = first_passage(prm, noise, walks, 60, X01)
+    b_steps, b_fell = hybrid_first_passage(prm, noise, walks, 60, start)
     assert np.array_equal(a_steps, b_steps) and np.array_equal(a_fell, b_fell), (a_steps, b_steps)
-    assert 0 < a_fell.sum() < 40          # some fell, some reached the cap: both ends covered
+    assert 0 < a_fell.sum() < walks       # some fell, some reached the cap: both ends covered
+
+
+def test_the_cubic_plant_leaves_the_stride_map_near_midstance():
+    """On the cubic plant (25) the slowest walkable steps have no exact torque (its swing leg
+    runs away on the long swing, gamma^3/6): walk 62 of seed 1 at sigma_p = 0.03 falls at step
+    18 from x = -0.19977, which (13) still walks; so its MFPT takes the hybrid walker."""
+    from biped_sim.app.mfpt import stride_map_holds
+    prm = P.replace(plant="cubic")
+    assert "cubic" in stride_map_holds(prm, Noise(impulse=0.03, seed=1))
+    start = np.array([0.2, X01, -0.2, np.cos(0.4) * X01])
+    r = walk(prm, torque_law("exact"), impulse, 100, start=start,
+             noise=stream(Noise(impulse=0.03, seed=1), 62))
+    assert r.fall_step == 18 and "no torque" in r.fall_reason and -0.1998 < r.x[-1] < -0.1996
+    b_steps, _ = first_passage(prm, Noise(impulse=0.03, seed=1), 1, 100, X01, first_walk=62)
+    assert b_steps[0] > 18
 
 
 @pytest.mark.parametrize("sigma,lo,hi", [(0.03, 90.0, 120.0), (0.05, 25.0, 36.0)])
