@@ -1,7 +1,19 @@
-"""``biped-walk sweep``: an (a, c, sigma_p) grid of MFPTs on ``dask.distributed`` (issue 13).
+"""``biped-walk sweep``: an (a, c, sigma_p) grid of MFPTs, basins or attractors on
+``dask.distributed`` (issue 13).
 
-Each grid point is one task, :func:`biped_sim.app.mfpt.mfpt` of the paper's walker under the
-exact law with impulse noise sigma_p (Monte Carlo and the Markov chain). The tasks run on a
+Each grid point is one task of the paper's walker under the exact law (``--kind``):
+
+- ``mfpt``: :func:`biped_sim.app.mfpt.mfpt` with impulse noise sigma_p (Monte Carlo and the
+  Markov chain);
+- ``basins``: the stride map's interval of starts that converge to the gait
+  (:func:`biped_sim.app.basins.stride_section`) and the full walker's converged fraction of the
+  (theta_dot0, gamma_dot0) plane (:func:`biped_sim.app.basins.plane_section`);
+- ``bifurcation``: the attractor of (13) at the point (its last iterates after a transient from
+  x0, their period, whether it escapes: :func:`biped_sim.theory.bifurcation.iterate_map`), the
+  Fig 8 column of the point.
+
+sigma and the sampling fields are the MFPT's; the other kinds keep them in the key as 0. The
+tasks run on a
 ``LocalCluster`` on this machine (loopback only, no dashboard) or on an existing scheduler
 (``--scheduler tcp://HOST:PORT``).
 
@@ -23,9 +35,16 @@ from typing import Any, Callable, Iterable, Optional
 
 from biped_sim.model.params import WalkerParams
 
-#: the result fields of a line (not the timings: a line must be the same on every run)
+#: the result fields of a line per kind (not the timings: a line must be the same on every run)
 FIELDS = ("mfpt_monte_carlo", "mfpt_ci", "method", "falls", "censored", "total_steps",
           "mfpt_markov", "lambda2", "mfpt_lambda2", "agree")
+KIND_FIELDS = dict(mfpt=FIELDS,
+                   basins=("stride_map", "rates_fractions", "rates_extent", "rates_cells"),
+                   bifurcation=("attractor", "period", "escaped_at", "transient"))
+KINDS = tuple(KIND_FIELDS)
+#: the full walker's grid per axis of a ``basins`` point, and the transient and kept iterates
+#: of a ``bifurcation`` point (as ``biped-walk bifurcation``'s defaults)
+BASIN_GRID, TRANSIENT, KEEP = 15, 2000, 64
 
 
 @dataclass(frozen=True)
@@ -37,38 +56,77 @@ class Point:
     max_steps: int
     seed: int
     cells: int
+    kind: str = "mfpt"
 
     def key(self) -> dict[str, Any]:
         return dict(a=self.a, c=self.c, sigma=self.sigma, walks=self.walks,
-                    max_steps=self.max_steps, seed=self.seed, cells=self.cells)
+                    max_steps=self.max_steps, seed=self.seed, cells=self.cells, kind=self.kind)
 
     def ident(self) -> str:
         return json.dumps(self.key(), sort_keys=True)
 
 
 def grid(a_vals: Iterable[float], c_vals: Iterable[float], sigmas: Iterable[float], *, walks: int,
-         max_steps: int, seed: int, cells: int) -> list[Point]:
-    """Every point of the grid, a slowest, sigma fastest; each validated as walker parameters."""
+         max_steps: int, seed: int, cells: int, kind: str = "mfpt") -> list[Point]:
+    """Every point of the grid, a slowest, sigma fastest; each validated as walker parameters.
+    A ``basins`` or ``bifurcation`` point has no noise: sigma and the sampling fields are 0."""
+    if kind not in KINDS:
+        raise ValueError(f"--kind {kind!r} is not accepted: one of {', '.join(KINDS)}")
     out = []
     for a in a_vals:
         for c in c_vals:
             WalkerParams(impulse_gain_a=float(a), impulse_offset_c=float(c))
+            if kind != "mfpt":
+                out.append(Point(float(a), float(c), 0.0, 0, 0, 0, 0, kind))
+                continue
             for s in sigmas:
                 out.append(Point(float(a), float(c), float(s), walks, max_steps, seed, cells))
     return out
 
 
-def run_point(point: Point) -> dict[str, Any]:
-    """One task: the MFPT at the point (runs on a worker)."""
+def _mfpt_point(params: WalkerParams, point: Point) -> dict[str, Any]:
     from biped_sim.app.mfpt import mfpt
     from biped_sim.model.noise import Noise
+    out = mfpt(params, Noise(impulse=point.sigma, seed=point.seed), point.walks,
+               point.max_steps, cells=point.cells)
+    return {k: out.get(k) for k in FIELDS}
+
+
+def _basins_point(params: WalkerParams, point: Point) -> dict[str, Any]:
+    from biped_controller.laws import impulse, torque_law
+    from biped_sim.app.basins import plane_section, stride_section
+    from biped_sim.theory import basins as theory
+    from biped_sim.theory.floquet import find_fixed_point
+    stride = stride_section(params)
+    stride.pop("seconds", None)
+    fp = find_fixed_point(params, torque_law(params.torque_law), impulse)
+    plane = plane_section(params, fp, "rates", BASIN_GRID, None, theory.TOL, theory.SPAN_RATE,
+                          theory.SPAN_OFFSET)
+    return dict(stride_map=stride, rates_fractions=plane["fractions"],
+                rates_extent=plane["extent"], rates_cells=plane["cells"])
+
+
+def _bifurcation_point(params: WalkerParams, point: Point) -> dict[str, Any]:
+    import numpy as np
+    from biped_sim.theory.bifurcation import detect_period, iterate_map
+    pts, esc = iterate_map(params, "a", np.array([point.a]), TRANSIENT, KEEP)
+    row = pts[0]
+    return dict(attractor=None if esc[0] >= 0 else row.tolist(),
+                period=None if esc[0] >= 0 else detect_period(row),
+                escaped_at=int(esc[0]) if esc[0] >= 0 else None, transient=TRANSIENT)
+
+
+_RUN = dict(mfpt=_mfpt_point, basins=_basins_point, bifurcation=_bifurcation_point)
+
+
+def run_point(point: Point) -> dict[str, Any]:
+    """One task: the point's kind of result (runs on a worker)."""
     params = WalkerParams(impulse_gain_a=point.a, impulse_offset_c=point.c, torque_law="exact")
+    fields = KIND_FIELDS[point.kind]
     try:
-        out = mfpt(params, Noise(impulse=point.sigma, seed=point.seed), point.walks,
-                   point.max_steps, cells=point.cells)
-        res = {k: out.get(k) for k in FIELDS}
+        res = _RUN[point.kind](params, point)
     except ValueError as exc:            # e.g. no walkable fixed point at this (a, c)
-        res = dict({k: None for k in FIELDS}, error=str(exc))
+        res = dict({k: None for k in fields}, error=str(exc))
     return dict(point.key(), **res)
 
 
@@ -86,6 +144,7 @@ def done_points(path: str) -> dict[str, dict]:
         if raw.strip():
             try:
                 row = json.loads(raw)
+                row.setdefault("kind", "mfpt")          # a line written before --kind
                 key = {k: row[k] for k in Point.__dataclass_fields__}
             except (ValueError, KeyError, TypeError):
                 break

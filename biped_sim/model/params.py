@@ -155,7 +155,7 @@ class WalkerParams(_Table):
     noise_terrain: float = _param(0.0, "rough terrain: std. dev. of each step's ground slope "
                                   "about slope (the line from the stance foot to the next "
                                   "foothold; Byl & Tedrake 2009); nonlinear plant only", "rad",
-                                  0.0, MAX_TERRAIN)
+                                  0.0, MAX_TERRAIN, flag="terrain")
     noise_push: float = _param(0.0, "random pushes: std. dev. of the change of the hip's speed "
                                "along the ground by a push once per step, at a uniformly random "
                                "time of the step", "sqrt(g l) (m/s over sqrt(g l))", 0.0,

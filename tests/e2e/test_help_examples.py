@@ -68,6 +68,8 @@ EXPECT: dict[str, Expect] = {
         Expect(0, "8 run on LocalCluster(2 workers, loopback)", (("--walks 1000", "--walks 50"),)),
     "biped-walk sweep --a 117 --sigma 0.02:0.06:5 --out /tmp/sigma.jsonl --workers 1 --json":
         Expect(0, check=_json_key("ran"), adapt=(("--out", "--walks 50 --out"),)),
+    "biped-walk sweep --kind bifurcation --a 100:125:6 --c=-5.5,-5 --out /tmp/bif.jsonl --workers 1":
+        Expect(0, "12 run on LocalCluster(1 workers, loopback)"),
     "biped-walk mfpt --law exact --noise-impulse 0.03 --walks 4000 --seed 1":
         Expect(0, "agree (Markov inside the Monte Carlo interval): yes"),
     "biped-walk mfpt --plant linear --law exact --noise-impulse 0.05 --walks 4000 --seed 1 --json":

@@ -60,3 +60,34 @@ def test_a_killed_sweep_resumes(tmp_path):
     assert resumed["already_done"] == kept and resumed["ran"] == 12 - kept, resumed
     _sweep(full, *RESUME)
     assert _lines(out) == _lines(full)
+
+
+def test_basins_and_bifurcation_kinds(tmp_path):
+    """--kind basins: the stride map's interval of the period-1 gait (its lower end solves
+    f1(x_L) = -x_crit; 13's fixed point x01 (14) inside) and the full walker's rates plane;
+    --kind bifurcation: the attractor of (13) is x01 (14) below the flip a1 = 119.709 (19) and
+    (22)'s period-2 orbit x03, x04 above it (a = 119.75)."""
+    from biped_sim.model.params import WalkerParams
+    from biped_sim.theory.closed_form import fixed_points, period2_points, stride_map
+    bas, bif = tmp_path / "bas.jsonl", tmp_path / "bif.jsonl"
+    s = _sweep(bas, "--kind", "basins", "--a", "110,117", workers="2")
+    assert s["ran"] == 2
+    rows = {r["a"]: r for r in map(json.loads, _lines(bas))}
+    for a, r in rows.items():
+        P = WalkerParams(impulse_gain_a=a)
+        st = r["stride_map"]
+        assert r["kind"] == "basins" and st["applies"] and st["lo"] < fixed_points(P)[0] < st["hi"]
+        assert abs(stride_map(st["lo"], P) - st["hi"]) < 1e-12     # f1(x_L) = -x_crit = hi
+        assert 0.0 < r["rates_fractions"]["converged"] < 1.0 and r["rates_cells"] == 225
+    assert rows[117.0]["stride_map"]["lo"] == __import__("pytest").approx(-0.216529186018, abs=1e-11)
+    _sweep(bif, "--kind", "bifurcation", "--a", "117,119.75", workers="1")
+    rows = {r["a"]: r for r in map(json.loads, _lines(bif))}
+    x01 = fixed_points(WalkerParams())[0]
+    assert rows[117.0]["period"] == 1 and abs(rows[117.0]["attractor"][-1] - x01) < 1e-9
+    r = rows[119.75]
+    assert r["period"] == 2 and r["escaped_at"] is None
+    want = sorted(period2_points(WalkerParams(impulse_gain_a=119.75)))
+    # just past the flip the 2-cycle attracts slowly (|Lambda_2| near 1): after the 2000-step
+    # transient the iterates are still 1.6e-5 from (22)'s points (the period is detected from
+    # the residuals' geometric shrinking, detect_period)
+    assert max(abs(a - b) for a, b in zip(sorted(r["attractor"][-2:]), want)) < 1e-4

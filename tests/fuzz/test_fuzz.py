@@ -84,6 +84,8 @@ def _in_range(name: str):
     if s["choices"]:
         return st.sampled_from(s["choices"])
     lo, hi = s["low"], s["high"]
+    if s["integer"]:                        # the seed's 2**63 - 1 is not a float
+        return st.one_of(st.sampled_from([lo, hi]), st.integers(lo, hi)).map(str)
     return st.one_of(st.sampled_from([lo, hi]), st.floats(lo, hi)).map(lambda v: f"{v!r}")
 
 

@@ -58,7 +58,8 @@ EXAMPLES = {
   biped-walk mfpt --plant nonlinear --law exact --noise-impulse 0.03 --noise-sensor 0.001 --walks 20 --max-steps 2000""",
     "sweep": """examples:
   biped-walk sweep --a 110:119:4 --sigma 0.03,0.05 --walks 1000 --out /tmp/sweep.jsonl   # 8 points, 2 workers
-  biped-walk sweep --a 117 --sigma 0.02:0.06:5 --out /tmp/sigma.jsonl --workers 1 --json""",
+  biped-walk sweep --a 117 --sigma 0.02:0.06:5 --out /tmp/sigma.jsonl --workers 1 --json
+  biped-walk sweep --kind bifurcation --a 100:125:6 --c=-5.5,-5 --out /tmp/bif.jsonl --workers 1   # attractors of (13)""",
     "classics": """examples:
   biped-walk classics            # Garcia 1998's gaits and slopes, Kuo 2002's push-off energetics
   biped-walk classics --json""",

@@ -11,6 +11,7 @@ import numpy as np
 
 from biped_sim.app.cliutil import CountProgress, json_text, number
 from biped_sim.app.cli.common import EXAMPLES, usage_error
+from biped_sim.app.sweep import KINDS
 from biped_sim.model.params import MAX_SIGMA
 
 NAME = "sweep"
@@ -36,14 +37,20 @@ def values(text: str) -> list[float]:
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``sweep`` (grid, sampling, cluster, ``--out``, ``--json``)."""
-    parser = sub.add_parser(NAME, help="an (a, c, sigma) grid of MFPTs on Dask (LocalCluster or "
-                            "--scheduler), written line by line, resumable",
-                            description="the MFPT (biped-walk mfpt: Monte Carlo and Markov chain) "
+    parser = sub.add_parser(NAME, help="an (a, c, sigma) grid of MFPTs, basins or attractors on "
+                            "Dask (LocalCluster or --scheduler), written line by line, resumable",
+                            description="the MFPT (biped-walk mfpt: Monte Carlo and Markov chain), "
+                                        "the basins (biped-walk basins) or the attractor of (13) "
                                         "of the paper's walker under the exact law over a grid "
-                                        "of a, c and push-off noise sigma_p, one Dask task per "
+                                        "of a, c (and push-off noise sigma_p), one Dask task per "
                                         "point; a sweep killed half way resumes from --out",
                             epilog=EXAMPLES[NAME],
                             formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--kind", choices=KINDS, default="mfpt",
+                        help="what each point computes: mfpt (Monte Carlo and Markov chain, "
+                        "the default), basins (the stride map's interval and the full walker's "
+                        "converged fraction of the rates plane) or bifurcation (the attractor "
+                        "of (13), its period)")
     parser.add_argument("--a", type=values, default=[117.0], help="gains a (default 117)")
     parser.add_argument("--c", type=values, default=[-5.5], help="offsets c (default -5.5)")
     parser.add_argument("--sigma", type=values, default=[0.03],
@@ -71,7 +78,7 @@ def main(args: argparse.Namespace) -> int:
         if any(not 0.0 < s <= MAX_SIGMA for s in args.sigma):
             raise ValueError(f"--sigma {args.sigma!r} is not accepted: values in (0, {MAX_SIGMA:g}]")
         points = grid(args.a, args.c, args.sigma, walks=args.walks, max_steps=args.max_steps,
-                      seed=args.seed, cells=args.cells)
+                      seed=args.seed, cells=args.cells, kind=args.kind)
     except ValueError as exc:
         return usage_error(exc)
     bar = CountProgress("sweep:", len(points), "points")
