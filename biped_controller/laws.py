@@ -137,21 +137,25 @@ def _bracketed_torque(pid: int, s: np.ndarray, beta: float, guess: float, slope:
     swing is long and ``gamma-(u)`` far from affine): the sign change of ``gamma-(u) - beta/2``
     nearest the linear guess, then Brent's method to 1e-15 in u."""
     from scipy.optimize import brentq
+    seen: dict[float, float] = {}
 
     def miss(u: float) -> float:
-        status, _, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max,
-                                                     slope=slope)
-        return float(y[2] - 0.5 * beta) if status == integrator.STRIKE else math.nan
+        if u not in seen:
+            status, _, y = integrator.integrate_to_guard(pid, s, u, beta, step=step, t_max=t_max,
+                                                         slope=slope)
+            seen[u] = float(y[2] - 0.5 * beta) if status == integrator.STRIKE else math.nan
+        return seen[u]
 
     guess = min(max(guess, -SCAN_SPAN), SCAN_SPAN)   # near tau = 2 pi the linear guess is huge
-    g0 = miss(guess)
     for i in range(1, int(round(SCAN_SPAN / SCAN_STEP)) + 1):
         for lo, hi in ((guess + (i - 1) * SCAN_STEP, guess + i * SCAN_STEP),
                        (guess - i * SCAN_STEP, guess - (i - 1) * SCAN_STEP)):
-            glo = g0 if lo == guess else miss(lo)
-            ghi = g0 if hi == guess else miss(hi)
-            if math.isfinite(glo) and math.isfinite(ghi) and glo * ghi <= 0.0:
-                return float(brentq(miss, lo, hi, xtol=1e-15, rtol=8.9e-16, maxiter=200))
+            glo, ghi = miss(lo), miss(hi)
+            if not (math.isfinite(glo) and math.isfinite(ghi) and glo * ghi <= 0.0):
+                continue
+            u = float(brentq(miss, lo, hi, xtol=1e-15, rtol=8.9e-16, maxiter=200))
+            if abs(miss(u)) <= 1e-12:       # a NaN inside the bracket can fool Brent's method
+                return u
     raise StepInfeasible(f"no torque in [{guess - SCAN_SPAN:.4g}, {guess + SCAN_SPAN:.4g}] puts "
                          f"the swing leg at +beta/2 at the strike (Newton's method ended at "
                          f"u={last!r})")

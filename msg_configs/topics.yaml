@@ -95,7 +95,8 @@ topics:
       k, t_start [s], x_k [rad/s], y_k [rad/s], tau_k [s], u_k [N m], P_k [N s],
       theta0 [rad], gamma0 [rad] (u_k, P_k: what the plant applied, noise included), then the
       energetics W_push, E_collision, W_hip, W_gravity [J], step_length [m], speed [m/s], then
-      the step's noise ground_slope [rad], push_t [s], push_dv [m/s], W_hip_push [J] (0
+      the step's noise ground_slope [rad], push_t [s], push_dv [m/s] (the push's impulse over
+      m_H), W_hip_push [J] (0
       without). For cross-checking only: analysis reconstructs the stride map from
       joint_states, heel_strike and the commands.
   - topic: walker_markers

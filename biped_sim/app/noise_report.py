@@ -13,8 +13,9 @@ source, what the bag itself shows is set against those draws:
   step start plus the draws;
 - **terrain**: the frame turn ``theta0_{k+1} - gamma-_k`` (the impact swaps the legs, (2)) is
   ``alpha_{k+1} - alpha_k``; and ``step_summary``'s ground slope against the draws;
-- **push**: ``step_summary``'s push against the draws (the push's instant is inside the swing, so
-  the states at it are not in the bag).
+- **push**: each step walked again from the bag's start with the plant's torque and the draws'
+  push must strike at the bag's ``heel_strike`` (the push's instant is inside the swing: the
+  states at it are not in the bag), at ``step_summary``'s push time.
 
 Each gives the largest ``|bag - draw|`` and the sample standard deviation of the bag's
 deviations over ``sigma`` (about 1 for a long walk).
@@ -51,13 +52,17 @@ def summary_column(w, field: str) -> Optional[np.ndarray]:
 
 
 def walk_slopes(w) -> Optional[np.ndarray]:
-    """The ground slope of every step start row (the frame it is measured in), None without
-    rough terrain."""
+    """The ground slope of every step start row (the frame it is measured in: step k's, and
+    for a last row made by the impact map, which no step entered, the last step's), None
+    without rough terrain."""
     n = Noise.of(w.params)
     if not n.terrain:
         return None
-    return np.array([w.params.slope + n.terrain * xi(n.seed, 0, k, TERRAIN)
-                     for k in range(w.steps + 1)])
+    alpha = np.array([w.params.slope + n.terrain * xi(n.seed, 0, k, TERRAIN)
+                      for k in range(w.steps + 1)])
+    if w.steps and w.x_last_source.startswith("impact"):
+        alpha[w.steps] = alpha[w.steps - 1]
+    return alpha
 
 
 def push_work(w) -> Optional[np.ndarray]:
@@ -111,10 +116,14 @@ def _torque(w) -> dict[str, Any]:
 
 
 def _sensor(w) -> dict[str, Any]:
-    from biped_controller.laws import torque_law
+    from biped_controller.laws import exact_torque, torque_law
+    from biped_sim.model import integrator
     from biped_sim.model.hybrid import StepInfeasible
     from biped_sim.model.noise import stream
-    law, prm = torque_law(w.params.torque_law), w.params
+    prm = w.params
+    h = float(w.other.get("integrator_step", integrator.DEFAULT_STEP))  # the controller's model
+    law = ((lambda s, p: exact_torque(s, p, step=h)) if prm.torque_law == "exact"
+           else torque_law(prm.torque_law))
     st = stream(prm, 0)
     worst, worst_clean = 0.0, 0.0
     for k in range(w.steps):
@@ -135,9 +144,12 @@ def _terrain(w) -> dict[str, Any]:
     col = summary_column(w, "ground_slope")
     got = np.full(w.steps, np.nan) if col is None else col - slope
     out = _compare(n.terrain, got, alpha[:w.steps] - slope,
-                   "step_summary's ground_slope against the draws; theta0_{k+1} - gamma-_k "
-                   "(the legs swap at the impact, (2)) against alpha_{k+1} - alpha_k")
-    steps = min(w.steps, w.theta0.size - 1)
+                   "theta0_{k+1} - gamma-_k on the bag's published starts (the legs swap at the "
+                   "impact, (2)) against alpha_{k+1} - alpha_k; step_summary's ground_slope "
+                   "(the simulator's record of its draws) against them")
+    steps = min(w.steps, w.theta0.size - 1)       # the rows the bag published, turned
+    if steps and w.x_last_source.startswith("impact"):
+        steps -= 1
     turn = np.array([w.theta0[k + 1] - w.strike[k][2] for k in range(steps)])
     out["frame_turn_max_abs_diff"] = (float(np.max(np.abs(turn - np.diff(alpha)[:steps])))
                                       if steps else None)
@@ -145,13 +157,35 @@ def _terrain(w) -> dict[str, Any]:
 
 
 def _push(w) -> dict[str, Any]:
+    """The pushes: each step walked again from the bag's start with the plant's torque and the
+    draws' push (:func:`biped_sim.model.hybrid.noisy_swing`) must strike where the bag's
+    ``heel_strike`` says, at its push time; ``step_summary``'s push_dv (the simulator's record
+    of its draw) against the draws."""
+    from biped_sim.model import integrator
+    from biped_sim.model.hybrid import noisy_swing
+    from biped_sim.model.noise import stream
     n, prm = Noise.of(w.params), w.params
+    st = stream(prm, 0)
+    h = float(w.other.get("integrator_step", integrator.DEFAULT_STEP))
+    alpha = walk_slopes(w)
     col = summary_column(w, "push_dv")
+    t_col = summary_column(w, "push_t")
+    worst = worst_t = 0.0
+    for k in range(w.steps):
+        start = np.array([w.theta0[k], w.x[k], w.gamma0[k], w.y[k]])
+        _, _, y, push = noisy_swing(prm, start, float(w.u[k]), st.push(k), step=h,
+                                    slope=prm.slope if alpha is None else float(alpha[k]))
+        worst = max(worst, float(np.max(np.abs(y - w.strike[k]))))
+        if t_col is not None and push is not None:
+            worst_t = max(worst_t, abs(t_col[k] - push.t * prm.time_scale))
     draws = np.array([xi_pair(n.seed, 0, k, PUSH)[0] for k in range(w.steps)])
     got = (np.full(w.steps, np.nan) if col is None
            else col / math.sqrt(prm.gravity * prm.leg_length))
-    return _compare(n.push, got, n.push * draws, "step_summary's push_dv (m/s over sqrt(g l)) "
-                    "against the draws")
+    out = _compare(n.push, got, n.push * draws, "each step walked again from the bag's start "
+                   "with the draws' push against the bag's heel_strike and push_t; "
+                   "step_summary's push_dv (the simulator's record of its draws) against them")
+    out.update(resimulated_strike_max_abs_diff=worst, push_time_max_abs_diff_s=worst_t)
+    return out
 
 
 def noise_report(w) -> dict[str, Any]:

@@ -156,7 +156,7 @@ def decode_parameters(record: dict[str, str]) -> dict:
 #: work, collision loss, hip-torque work, gravity work [J], step length [m], speed [m/s]
 ENERGY_FIELDS = ("W_push", "E_collision", "W_hip", "W_gravity", "step_length", "speed")
 #: the step's noise (biped_sim.model.noise; 0 without): its ground slope [rad] (rough terrain),
-#: its push's time from the step start [s], the hip's speed change [m/s] and the push's work [J]
+#: its push's time from the step start [s], the push's impulse over m_H [m/s] and its work [J]
 NOISE_SUMMARY_FIELDS = ("ground_slope", "push_t", "push_dv", "W_hip_push")
 SUMMARY_FIELDS = ("k", "t_start", "x", "y", "tau", "u", "P", "theta0", "gamma0") + ENERGY_FIELDS \
     + NOISE_SUMMARY_FIELDS

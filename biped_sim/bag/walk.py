@@ -17,9 +17,10 @@ parameters (``T = sqrt(l/g)``, :mod:`biped_sim.model.units`): rates ``w_n = w T`
   seconds, i.e. ``1e-9 / T`` normalised (3.13e-9 at l = 1 m, g = 9.8 m/s^2);
 - ``p_k``: ``heel_impulse_cmd`` stamped ``H_k``, ``vector.x``;
 - under noise (the record's ``noise_*``, :mod:`biped_sim.model.noise`) ``u_k`` and ``p_k`` are
-  what the plant applied, each command plus its draw (``strike_u``, the torque on each
-  ``heel_strike``'s effort, is the simulator's own word for it); the commands are ``u_cmd``,
-  ``p_cmd``;
+  what the plant applied: the torque on the ``heel_strike``'s effort (``strike_u``, the
+  simulator's own word), the command plus its draw for the impulse (the first parameters
+  record's noise: a live update of ``noise_impulse`` is not followed); the commands are
+  ``u_cmd``, ``p_cmd``;
 - ``x_{k+1}`` is the next step start (stamped ``H_k``). After the last completed step of a run
   the simulator publishes no further start state, so the last ``x``/``y`` are the impact map
   (3)-(4) applied to that step's ``heel_strike`` and ``heel_impulse_cmd`` (``x_last_source``).
@@ -45,7 +46,6 @@ import numpy as np
 from biped_sim.bag import cdr, contract
 from biped_sim.bag.format import BagError
 from biped_sim.bag.reader import Bag, iter_messages, open_bag
-from biped_sim.model.hybrid import turn_frame
 from biped_sim.model.impact import impact
 from biped_sim.model.noise import stream
 from biped_sim.model.params import WalkerParams, specs
@@ -330,7 +330,10 @@ def _assemble(w: RecordedWalk) -> None:
             break
         taus[k] = (h_ns - s_ns) / NS_PER_S / T
         us[k], ps[k], pre[k] = u, p, strikes_t[hi, :4]
-        applied[k] = (u, p) if noise is None else (noise.torque(u, k), noise.impulse(p, k))
+        u_plant = strikes_t[hi, 4]      # the simulator's word (a live noise update included)
+        if not math.isfinite(u_plant):  # a bag without it
+            u_plant = u if noise is None else noise.torque(u, k)
+        applied[k] = (u_plant, p if noise is None else noise.impulse(p, k))
         steps = k + 1
         if k + 1 < nS:
             if int(S[k + 1]) != h_ns:
@@ -338,10 +341,7 @@ def _assemble(w: RecordedWalk) -> None:
                                f"heel strike {h_ns} ns")
         else:
             A[k + 1] = impact(np.asarray(strikes_t[hi, :4], dtype=float), applied[k, 1],
-                              w.params)                                      # (2)-(4)
-            if noise is not None:                                           # its frame
-                A[k + 1] = turn_frame(A[k + 1], noise.ground_slope(w.params.slope, k + 1)
-                                      - noise.ground_slope(w.params.slope, k))
+                              w.params)                       # (2)-(4), in step k's frame
             w.x_last_source = ("impact map (3)-(4) on the last heel_strike and heel_impulse_cmd "
                                "(no step-start message follows the last completed step)")
     A = A[:steps + 1] if nS else A[:0]

@@ -63,19 +63,25 @@ def turn_frame(state: np.ndarray, d_alpha: float) -> np.ndarray:
     return out
 
 
-def push_jump(state: np.ndarray, dv: float) -> np.ndarray:
-    """The state just after a push on the hip that changes its speed along the ground by ``dv``
-    (sqrt(g l), forward positive), in the model's limit ``m / m_H -> 0``:
+def push_jump(state: np.ndarray, dv: float, plant: str = "nonlinear") -> np.ndarray:
+    """The state just after a horizontal push on the hip of impulse ``m_H dv`` (``dv`` in
+    sqrt(g l): the velocity it would give a free hip; forward positive), in the model's limit
+    ``m / m_H -> 0``:
 
-    - the stance foot holds, so the hip keeps only the push's part along its path (at right
-      angles to the stance leg): ``theta_dot += -dv cos(theta)`` (the hip's velocity is
-      ``-l theta_dot (cos theta, sin theta)``, :mod:`biped_sim.model.kinematics`);
+    - the stance foot is a pin (it holds whichever way the push loads the leg: a push that would
+      lift it off is not modelled), so the hip keeps only the push's part along its path, at
+      right angles to the stance leg: ``theta_dot += -dv cos(theta)`` (the hip's velocity is
+      ``-l theta_dot (cos theta, sin theta)``, :mod:`biped_sim.model.kinematics`); the hip's
+      horizontal speed changes by ``dv cos^2(theta)``;
     - the swing foot's velocity at right angles to its leg does not jump (no impulsive hip
       torque), so ``gamma_dot += d theta_dot cos(theta - gamma)``: the impulsive part of the
       ``cos(theta - gamma) theta''`` term of (1).
+
+    Each plant takes its own expansion of both cosines (1 on the linear plant (7), whose swing
+    equation has ``theta''`` with coefficient 1; ``1 - x^2/2`` on the cubic one (25)).
     """
     out = np.array(state, dtype=float)
-    integrator._push_jump(out, float(dv))
+    integrator._push_jump(plant_id(plant), out, float(dv))
     return out
 
 
@@ -110,7 +116,8 @@ def noisy_swing(params: WalkerParams, start: np.ndarray, u: float, push: Optiona
     before = integrator.sample(pid, start, u, np.array([t_p]), step=step, slope=slope)[0]
     status, tau, y = integrator.integrate_to_guard(pid, start, u, beta, step=step, t_max=t_max,
                                                    guard=guard, slope=slope, push=(t_p, dv))
-    return int(status), float(tau), np.asarray(y[:4]), Push(t_p, dv, before, push_jump(before, dv))
+    return int(status), float(tau), np.asarray(y[:4]), Push(t_p, dv, before,
+                                                            push_jump(before, dv, params.plant))
 
 
 @dataclass

@@ -151,11 +151,21 @@ def _guard_rate(guard, y):
 
 
 @njit(cache=True)
-def _push_jump(y, dv):
+def _cos_of(plant, x):
+    """``cos x`` as the plant expands it: 1 (linear (7)), ``1 - x^2/2`` (cubic (25)), ``cos x``."""
+    if plant == 0:
+        return 1.0
+    if plant == 1:
+        return 1.0 - 0.5 * x * x
+    return math.cos(x)
+
+
+@njit(cache=True)
+def _push_jump(plant, y, dv):
     """A push on the hip at this instant (:func:`biped_sim.model.hybrid.push_jump`)."""
-    dthd = -dv * math.cos(y[0])
+    dthd = -dv * _cos_of(plant, y[0])
     y[1] += dthd
-    y[3] += dthd * math.cos(y[0] - y[2])
+    y[3] += dthd * _cos_of(plant, y[0] - y[2])
 
 
 @njit(cache=True)
@@ -206,7 +216,7 @@ def _integrate_to_guard(plant, y0, u, beta, guard, alpha, h, t_max, nsens, A, B,
                 return STRIKE, t + dt, yroot.copy()
             # foot contact before midstance inside this step: scuffing, ignored
         if jump:
-            _push_jump(ynew, dv)
+            _push_jump(plant, ynew, dv)
             t_push = -1.0
         if ynew[1] >= 0.0 and ynew[0] >= alpha:
             # moving backwards behind midstance (theta = alpha is upright on the slope):
@@ -278,8 +288,7 @@ def integrate_to_guard(plant: int, state: np.ndarray, u: float, beta: float, *,
     closed_form : bool
         Use the closed form on the linear plant (default); False forces the kernel.
     push : (t, dv), optional
-        A push on the hip at ``t`` (normalised time from the start) changing the hip's speed
-        along the ground by ``dv`` (:func:`biped_sim.model.hybrid.push_jump`; always the
+        A push on the hip at ``t`` (normalised time from the start) of impulse ``m_H dv`` (:func:`biped_sim.model.hybrid.push_jump`; always the
         kernel, without ``sensitivity``).
 
     Returns

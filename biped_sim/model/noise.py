@@ -13,10 +13,14 @@ Per step k of walk i, with ``xi(seed, i, k, j)`` standard normal draws (componen
   step). Angles are measured from the step's ground normal, so at the start of step k the state
   turns by ``alpha_k - alpha_{k-1}`` (:func:`biped_sim.model.hybrid.turn_frame`; the absolute
   angles ``theta - alpha`` are continuous); gravity along the slope as in (1) with ``slope``;
-- random pushes (j = 7): once per step a push changes the hip's speed along the ground by
-  ``sigma_h xi`` (sqrt(g l); forward positive) at ``t = U tau_0``, ``U`` uniform on (0, 1) (the
-  second normal of the same Box-Muller pair, through the normal CDF), ``tau_0`` the step's
-  duration without the push (:func:`biped_sim.model.hybrid.push_jump` has the jump).
+- random pushes (j = 7): once per step a horizontal push on the hip of impulse
+  ``m_H sigma_h xi`` (``sigma_h`` in sqrt(g l): the velocity it would give a free hip; forward
+  positive) at ``t = U tau_0``, ``U`` uniform on (0, 1) (the second normal of the same
+  Box-Muller pair, through the normal CDF), ``tau_0`` the step's duration without the push
+  (:func:`biped_sim.model.hybrid.push_jump` has the jump).
+
+The counter of a draw is ``8 step + j``: the eight components fill it (a ninth source needs
+another layout, or it would share the next step's draws).
 
 **The draws are counter-based**: ``xi(seed, i, k, j)`` is a pure function of its four integers
 (two SplitMix64 hashes of the counter, Box-Muller), so walk i is the same in any batch, on any
@@ -148,7 +152,7 @@ class NoiseStream:
 
     def push(self, k: int) -> Optional[tuple[float, float]]:
         """Step ``k``'s push: ``(U, dv)``, the fraction of the unpushed step time at which it
-        comes and the change of the hip's speed along the ground (None without pushes)."""
+        comes and its impulse over m_H (None without pushes)."""
         if not self.noise.push:
             return None
         z_dv, z_t = xi_pair(self.noise.seed, self.walk, k, PUSH)

@@ -154,12 +154,14 @@ class WalkerParams(_Table):
                                            "torque law sees", "rad/t_n", 0.0, MAX_SIGMA)
     noise_terrain: float = _param(0.0, "rough terrain: std. dev. of each step's ground slope "
                                   "about slope (the line from the stance foot to the next "
-                                  "foothold; Byl & Tedrake 2009); nonlinear plant only", "rad",
+                                  "foothold; Byl & Tedrake 2009; not bounded per step); "
+                                  "nonlinear plant only", "rad",
                                   0.0, MAX_TERRAIN, flag="terrain")
-    noise_push: float = _param(0.0, "random pushes: std. dev. of the change of the hip's speed "
-                               "along the ground by a push once per step, at a uniformly random "
-                               "time of the step", "sqrt(g l) (m/s over sqrt(g l))", 0.0,
-                               MAX_SIGMA)
+    noise_push: float = _param(0.0, "random pushes: std. dev. of a horizontal push on the hip "
+                               "once per step, at a uniformly random time of the step, as its "
+                               "impulse over m_H (the velocity it would give a free hip; the "
+                               "stance foot holds, so the hip keeps the part along its path)",
+                               "sqrt(g l) (m/s over sqrt(g l))", 0.0, MAX_SIGMA)
     noise_seed: int = _param(0, "seed of the noise (counter-based draws: the same seed gives the "
                              "same noise on every run, worker and order)", "", 0, MAX_SEED,
                              integer=True, flag="seed")

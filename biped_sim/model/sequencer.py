@@ -102,9 +102,8 @@ class StepRecord:
     u: float                   # the torque and the impulse the plant applied (noise included)
     p: float
     strike: np.ndarray         # pre-impact state, shape (4,)
-    next_state: np.ndarray     # A_{k+1} = impact map (5) of the pre-impact state (in its frame)
-    slope: float = 0.0         # the ground slope of the step, and of the next (rough terrain)
-    next_slope: float = 0.0
+    next_state: np.ndarray     # A_{k+1} = impact map (5) of the pre-impact state (this step's
+    slope: float = 0.0         # frame); the ground slope of the step (rough terrain)
     push: Optional[Push] = None
 
     def summary(self, units: Units, params: WalkerParams) -> list[float]:
@@ -112,7 +111,7 @@ class StepRecord:
         ``k, t_start [s], x [rad/s], y [rad/s], tau [s], u [N m], P [N s], theta0, gamma0``,
         then the step's energetics (``contract.ENERGY_FIELDS``, :mod:`biped_sim.model.energetics`)
         and its noise (``contract.NOISE_SUMMARY_FIELDS``: ground slope [rad], push time [s] from
-        the step start, the hip's speed change [m/s] and the push's work [J]; 0 without)."""
+        the step start, its impulse over m_H [m/s] and its work [J]; 0 without)."""
         T = units.time
         s = self.start
         push = self.push
@@ -121,7 +120,7 @@ class StepRecord:
         return [float(self.k), self.t_start * T, s[1] / T, s[3] / T, self.tau * T,
                 self.u * units.torque, self.p * units.impulse, float(s[0]), float(s[2])] + (
             summary_row(params, s, self.strike, self.next_state, self.u, self.p, self.tau,
-                        slope=self.slope, next_slope=self.next_slope, push_work=w)) + [
+                        slope=self.slope, next_slope=self.slope, push_work=w)) + [
             self.slope, push.t * T if push else 0.0,
             push.dv * math.sqrt(params.gravity * params.leg_length) if push else 0.0, w * e]
 
@@ -147,8 +146,7 @@ class StepSequencer:
         self.t_n = 0.0                     # sim time of the step start, normalised
         self.state = initial_state(params)
         self.foot_x = 0.0                  # stance foot position along the ground [m]
-        self.ground = (params.slope if self.noise is None       # the current step's ground
-                       else self.noise.ground_slope(params.slope, 0))   # slope [rad]
+        self.ground = params.slope         # the current step's ground slope [rad] (enter_step)
         self.foot_world = (0.0, 0.0)       # the stance foot in the world frame (X, Z) [m]
         self.footprints: list[tuple[float, float]] = [self.foot_world]
         self.phase = Phase.WAITING
@@ -185,8 +183,19 @@ class StepSequencer:
     def stamp_ns(self, t_n: float) -> int:
         return self.units.stamp_ns(t_n)
 
+    def enter_step(self) -> None:
+        """Step ``k`` begins (after :meth:`take_update`, before its start is published): its
+        ground slope (rough terrain: ``slope + sigma_t xi_k``, :mod:`biped_sim.model.noise`),
+        and the state turned into its frame, as :func:`biped_sim.model.hybrid.walk` does."""
+        alpha = (self.params.slope if self.noise is None
+                 else self.noise.ground_slope(self.params.slope, self.k))
+        if self.k > 0 and alpha != self.ground:
+            self.state = turn_frame(self.state, alpha - self.ground)
+        self.ground = alpha
+
     def start_step(self) -> int:
         """Wait for the torque of step ``k``; the step-start stamp [ns] it must carry."""
+        self.enter_step()                  # a no-op when the node entered it already
         return self._await(Phase.TORQUE, self.stamp_ns(self.t_n))
 
     def _await(self, phase: Phase, ns: int) -> int:
@@ -254,7 +263,8 @@ class StepSequencer:
 
     def impact(self, p: float) -> StepRecord:
         """The impact map (2)-(5) with the normalised impulse ``p`` (the command; the plant adds
-        its noise): the completed step, its next start in the next step's ground frame.
+        its noise): the completed step (its next start in this step's frame: the next step turns
+        it, :meth:`enter_step`).
 
         Raises
         ------
@@ -269,12 +279,8 @@ class StepSequencer:
         nxt = impact(sw.strike, p, self.params)
         if not np.all(np.isfinite(nxt)):
             raise StepInfeasible("the impact map gave a non-finite state")
-        nxt_slope = self.ground if noise is None else noise.ground_slope(self.params.slope,
-                                                                         self.k + 1)
-        if nxt_slope != self.ground:
-            nxt = turn_frame(nxt, nxt_slope - self.ground)
         return StepRecord(self.k, self.t_n, self.state, sw.tau, sw.u, p, sw.strike, nxt,
-                          self.ground, nxt_slope, sw.push)
+                          self.ground, sw.push)
 
     def advance(self, record: StepRecord) -> None:
         """Step ``k`` is done: the stance foot moves to the swing foot, ``k + 1`` starts."""
@@ -283,7 +289,7 @@ class StepSequencer:
                                             self.params.leg_length)
         self.foot_world = kinematics.along_ground(self.foot_world, x_new - self.foot_x,
                                                   record.slope)
-        self.foot_x, self.ground = x_new, record.next_slope
+        self.foot_x = x_new
         self.footprints = (self.footprints + [self.foot_world])[-FOOTPRINTS:]
         self.k += 1
         self.t_n += record.tau

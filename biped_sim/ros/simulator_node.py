@@ -257,6 +257,7 @@ class SimulatorNode(Node):
             # command is asked for); it is x_N = (3) of the last heel_strike and impulse
             self.finish(OK, "done", f"walked {seq.k} steps")
             return
+        seq.enter_step()
         ns = seq.stamp_ns(seq.t_n)
         self._pub_clock(ns)
         self._joint_state(contract.JOINT_STATES, ns, seq.state, None)

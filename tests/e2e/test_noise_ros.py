@@ -76,6 +76,11 @@ def test_each_noise_source_through_the_nodes(tmp_path, flags, source, tol, domai
         assert c["max_abs_diff_without_draws"] > 1e3 * max(tol, c["max_abs_diff_from_draws"]), c
     if source == "terrain":
         assert c["frame_turn_max_abs_diff"] <= 1e-15, c
+    if source == "push":
+        # each step walked again from the bag's start (SI round trip: ROUND_TRIP) with the
+        # draws' push: the unstable stance grows a start error by about e^tau (~50) to the strike
+        assert c["resimulated_strike_max_abs_diff"] <= 50 * ROUND_TRIP, c
+        assert c["push_time_max_abs_diff_s"] <= 1e-12, c
     # the reference walker with the same parameters walks the same walk
     params = WalkerParams.from_mapping(d["parameters"])
     ref = reference(params, STEPS)

@@ -66,7 +66,8 @@ def test_a_pushed_linear_swing_is_the_closed_form_10_from_the_jumped_state():
     status, tau, y = integrator.integrate_to_guard(0, FP, u, 0.4, push=(t_p, dv), step=0.01)
     assert status == integrator.STRIKE
     before = np.array(linear_state(FP, u, t_p))
-    after = push_jump(before, dv)
+    after = push_jump(before, dv, "linear")        # (7)'s expansion: cosines 1
+    assert after[1] - before[1] == pytest.approx(-dv, abs=1e-17) and after[3] - before[3] == pytest.approx(-dv, abs=1e-17)
     from biped_sim.model.plants import linear_strike_time
     tau2 = linear_strike_time(after[0], after[1], 0.4)
     assert tau == pytest.approx(t_p + tau2, abs=1e-10)

@@ -175,3 +175,43 @@ def test_a_parameter_update_applies_from_the_next_step_start():
     assert seq.take_update() and not seq.take_update()
     assert seq.params is new and seq.settings.steps == 1
     assert seq.units.time == pytest.approx(math.sqrt(2.0 / params.gravity))
+
+
+def test_the_noisy_sequence_walks_the_reference_walk():
+    """Every noise source on (issue 13): the sequencer, driven as the nodes drive it (the
+    controller adds the sensor draws of step k), walks hybrid.walk's walk bit for bit, the
+    terrain's frame turn at each step start included, and the final row in the last step's
+    frame (no step entered it) in both."""
+    from biped_sim.model.noise import stream
+    params = WalkerParams(plant="nonlinear", torque_law="exact", x0=-0.2083247156166392,
+                          noise_impulse=0.01, noise_torque=2e-5, noise_sensor_theta_dot=2e-5,
+                          noise_terrain=3e-5, noise_push=1e-4, noise_seed=5)
+    settings = RunSettings(steps=6, publish_rate=40.0, marker_rate=9.0, integrator_step=0.05)
+    seq = StepSequencer(params, settings)
+    law, sensors = laws.torque_law("exact"), stream(params, 0)
+    ref = walk(params, law, laws.impulse, settings.steps, step=settings.integrator_step)
+    assert not ref.fell and np.count_nonzero(ref.extra["push_dv"]) == settings.steps
+    starts = []
+    while not seq.walked_all:
+        seq.start_step()
+        starts.append(seq.state.copy())
+        sw = seq.start_swing(float(law(sensors.sensed(seq.state, seq.k), params)))
+        while seq.next_sample() is not None:
+            pass
+        assert seq.end_swing() is not None and sw.push is not None
+        seq.advance(seq.impact(laws.impulse(float(sw.strike[1]), params)))
+    assert np.array_equal(np.array(starts), ref.start[:-1])
+    assert np.array_equal(seq.state, ref.start[-1]) and seq.ground == ref.extra["ground_slope"][-1]
+
+
+def test_a_live_slope_update_applies_from_the_next_step_start():
+    """A live update of ``slope`` (no noise) is walked from the step start after it, as the
+    ROS parameter descriptors promise; the review found it ignored (the ground was fixed at
+    the start)."""
+    params = WalkerParams(plant="nonlinear", torque_law="exact")
+    seq = StepSequencer(params, RunSettings(steps=3))
+    seq.start_step()
+    seq.request_update(params.replace(slope=0.02), RunSettings(steps=3))
+    assert seq.take_update()
+    seq.enter_step()
+    assert seq.ground == 0.02 and seq.params.slope == 0.02

@@ -128,7 +128,8 @@ def noise_lines(noise: dict) -> list[str]:
     L = [f"noise (seed {noise['seed']}): " + ", ".join(f"{k} {v:g}" for k, v in on.items())]
     for name, c in noise["sources"].items():
         extra = "".join(f", {k.replace('_', ' ')} {_g(c[k], '.2e')}" for k in
-                        ("frame_turn_max_abs_diff", "max_abs_diff_without_draws") if k in c)
+                        ("frame_turn_max_abs_diff", "max_abs_diff_without_draws",
+                         "resimulated_strike_max_abs_diff", "push_time_max_abs_diff_s") if k in c)
         ratio = c.get("std_over_sigma")
         L.append(f"  {name}: bag against the draws, max |difference| "
                  f"{_g(c['max_abs_diff_from_draws'], '.2e')}{extra}"

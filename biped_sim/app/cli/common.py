@@ -15,7 +15,8 @@ import sys
 from typing import Any, Optional
 
 from biped_sim.app.cliutil import number
-from biped_sim.model.params import NOISE_FIELDS, WalkerParams, range_text, spec, specs
+from biped_sim.model.params import (NOISE_FIELDS, SENSOR_NOISE_FIELDS, WalkerParams, range_text,
+                                    spec, specs)
 
 EXAMPLES = {
     "theory": """examples:
@@ -133,22 +134,37 @@ def add_param_flags(parser: argparse.ArgumentParser, table: type = WalkerParams,
         else:
             kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
         g.add_argument(*names, **kw)
+    if table is WalkerParams:
+        g.add_argument("--noise-sensor", dest="noise_sensor", default=None, metavar="S[,S,S,S]",
+                       help="the four --noise-sensor-* at once: one std. dev. for all four "
+                            "components or theta, theta_dot, gamma, gamma_dot (rad, rad/t_n)")
 
 
 def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str, Any]:
-    """The flags of ``table`` the user gave (unset ones are left out)."""
-    return {s["name"]: getattr(args, s["name"]) for s in specs(table)
-            if getattr(args, s["name"], None) is not None}
+    """The flags of ``table`` the user gave (unset ones are left out); ``--noise-sensor``
+    gives the four sensor fields (a ValueError with one of them as well)."""
+    out = {s["name"]: getattr(args, s["name"]) for s in specs(table)
+           if getattr(args, s["name"], None) is not None}
+    both = getattr(args, "noise_sensor", None)
+    if table is WalkerParams and both is not None:
+        from biped_sim.model.noise import parse_sensor
+        given = [n for n in SENSOR_NOISE_FIELDS if n in out]
+        if given:
+            raise ValueError(f"--noise-sensor and --{given[0].replace('_', '-')} are not "
+                             "accepted together: give the four at once or one by one")
+        out.update(zip(SENSOR_NOISE_FIELDS, parse_sensor(both)))
+    return out
 
 
 def params_from_args(args: argparse.Namespace, noise: bool = False) -> WalkerParams:
     """The walker parameters of the flags given (the paper's values for the others); a
     ValueError naming the field, its value and the accepted range for a bad one, and, unless
     the command walks with ``noise``, for a noise flag (the analyses are of the noiseless walker)."""
-    params = WalkerParams.from_mapping(table_args(args))
-    if not noise and params.noisy:
+    given = table_args(args)
+    params = WalkerParams.from_mapping(given)
+    if not noise and (params.noisy or "noise_seed" in given):
         on = [f"--{n.replace('_', '-')}" for n in NOISE_FIELDS if n != "noise_seed" and
-              getattr(params, n)]
+              getattr(params, n)] or ["--seed"]
         raise ValueError(f"{', '.join(on)} is not accepted here: this command analyses the "
                          "noiseless walker; the noisy walk is biped-walk simulate, run or mfpt")
     return params

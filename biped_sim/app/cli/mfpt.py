@@ -7,8 +7,7 @@ from typing import Any
 
 from biped_sim.app.cliutil import CountProgress, json_text, number
 from biped_sim.app.cli.common import add_command, params_from_args, usage_error
-from biped_sim.model.noise import Noise, parse_sensor
-from biped_sim.model.params import SENSOR_NOISE_FIELDS
+from biped_sim.model.noise import Noise
 
 NAME = "mfpt"
 
@@ -19,9 +18,6 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                          "the Markov chain of the stochastic stride map", json_help="print JSON")
     g = parser.add_argument_group("noise and sampling (biped_sim/model/noise.py; the noise_* "
                                   "flags above)")
-    g.add_argument("--noise-sensor", default=None, metavar="S[,S,S,S]",
-                   help="the four --noise-sensor-* at once: one std. dev. for all four "
-                        "components or theta, theta_dot, gamma, gamma_dot (rad, rad/t_n)")
     g.add_argument("--walks", type=number(int, 1, 10_000_000), default=4000,
                    help="Monte Carlo walks (default 4000)")
     g.add_argument("--max-steps", type=number(int, 1, 100_000_000), default=100_000,
@@ -35,13 +31,6 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def main(args: argparse.Namespace) -> int:
     """Print both estimates and how they were made."""
     try:
-        if args.noise_sensor is not None:
-            given = [n for n in SENSOR_NOISE_FIELDS if getattr(args, n) is not None]
-            if given:
-                raise ValueError(f"--noise-sensor and --{given[0].replace('_', '-')} are not "
-                                 "accepted together: give the four at once or one by one")
-            for n, v in zip(SENSOR_NOISE_FIELDS, parse_sensor(args.noise_sensor)):
-                setattr(args, n, v)
         params = params_from_args(args, noise=True)
         noise = Noise.of(params)
     except ValueError as exc:
