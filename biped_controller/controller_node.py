@@ -58,12 +58,12 @@ class ControllerNode(Node):
         self._configure(values)
         integrator.warm_up(plant_id(self.params.plant))   # before the graph sees us ready
         node_support.live_update_validator(self, FIELDS, self._update)
-        self.torque_pub = self.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD))
+        self.torque_pub = self.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD), event_callbacks=node_support.NO_PUB_EVENTS)
         self.impulse_pub = self.create_publisher(Vector3Stamped, contract.HEEL_IMPULSE_CMD,
-                                                 node_support.qos(contract.HEEL_IMPULSE_CMD))
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, node_support.qos(contract.DIAGNOSTICS))
+                                                 node_support.qos(contract.HEEL_IMPULSE_CMD), event_callbacks=node_support.NO_PUB_EVENTS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, node_support.qos(contract.DIAGNOSTICS), event_callbacks=node_support.NO_PUB_EVENTS)
         self.diag_sub = self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
-                                                 self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS))
+                                                 self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS), event_callbacks=node_support.NO_SUB_EVENTS)
         # ``wait_for`` (e.g. [biped_recorder]): listen to the simulator only once those nodes'
         # subscriptions are matched by our publishers (the writer side), so that over DDS no
         # command is sent before a recorder can receive it; the simulator in turn waits for
@@ -74,7 +74,7 @@ class ControllerNode(Node):
         self.recorder_closed = False
         if contract.RECORDER_NODE in self.wait_for:
             self.ack_sub = self.create_subscription(Int64MultiArray, contract.RECORDER_ACK,
-                                                    self.ack_callback, node_support.qos(contract.RECORDER_ACK))
+                                                    self.ack_callback, node_support.qos(contract.RECORDER_ACK), event_callbacks=node_support.NO_SUB_EVENTS)
         self.flush_timeout = 5.0
         self.started = time.monotonic()
         self.last_heard: Optional[float] = None         # wall s of the simulator's last message
@@ -105,9 +105,9 @@ class ControllerNode(Node):
 
     def _listen(self) -> None:
         self.joint_sub = self.create_subscription(JointState, contract.JOINT_STATES,
-                                                  self.joint_states_callback, node_support.qos(contract.JOINT_STATES))
+                                                  self.joint_states_callback, node_support.qos(contract.JOINT_STATES), event_callbacks=node_support.NO_SUB_EVENTS)
         self.strike_sub = self.create_subscription(JointState, contract.HEEL_STRIKE,
-                                                   self.heel_strike_callback, node_support.qos(contract.HEEL_STRIKE))
+                                                   self.heel_strike_callback, node_support.qos(contract.HEEL_STRIKE), event_callbacks=node_support.NO_SUB_EVENTS)
 
     def _listen_when_ready(self) -> None:
         # the simulator and the wait_for nodes, by name (a foreign reader is no stand-in)

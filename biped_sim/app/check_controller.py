@@ -160,21 +160,21 @@ class Lockstep:
         from sensor_msgs.msg import JointState
         qos = node_support.qos
         self.pub = {JOINT_STATES: self.node.create_publisher(
-                        JointState, contract.JOINT_STATES, qos(contract.JOINT_STATES)),
+                        JointState, contract.JOINT_STATES, qos(contract.JOINT_STATES), event_callbacks=node_support.NO_PUB_EVENTS),
                     HEEL_STRIKE: self.node.create_publisher(
-                        JointState, contract.HEEL_STRIKE, qos(contract.HEEL_STRIKE)),
+                        JointState, contract.HEEL_STRIKE, qos(contract.HEEL_STRIKE), event_callbacks=node_support.NO_PUB_EVENTS),
                     contract.CLOCK: self.node.create_publisher(
-                        Clock, contract.CLOCK, qos(contract.CLOCK))}
+                        Clock, contract.CLOCK, qos(contract.CLOCK), event_callbacks=node_support.NO_PUB_EVENTS)}
         torques: deque = deque()
         impulses: deque = deque()
         self.replies = {contract.HIP_TORQUE_CMD: torques, contract.HEEL_IMPULSE_CMD: impulses}
         self.subs = [
             self.node.create_subscription(JointState, contract.HIP_TORQUE_CMD,
                                           lambda m: torques.append(m),
-                                          qos(contract.HIP_TORQUE_CMD), raw=True),
+                                          qos(contract.HIP_TORQUE_CMD), raw=True, event_callbacks=node_support.NO_SUB_EVENTS),
             self.node.create_subscription(Vector3Stamped, contract.HEEL_IMPULSE_CMD,
                                           lambda m: impulses.append(m),
-                                          qos(contract.HEEL_IMPULSE_CMD), raw=True)]
+                                          qos(contract.HEEL_IMPULSE_CMD), raw=True, event_callbacks=node_support.NO_SUB_EVENTS)]
 
     def discovered(self, discovery_timeout: float) -> bool:
         """Spin until the controller and the driver see each other (False: timeout, stop)."""

@@ -69,9 +69,12 @@ def hybrid_first_passage(params: WalkerParams, noise: noise_mod.Noise, walks: in
 
 
 def mfpt(params: WalkerParams, noise: noise_mod.Noise, walks: int, max_steps: int, *,
-         cells: int = 2000, progress: Optional[Callable[[int], None]] = None) -> dict[str, Any]:
-    """Both estimates side by side (the JSON of ``biped-walk mfpt``)."""
-    start, start_note = start_state(params)
+         cells: int = 2000, progress: Optional[Callable[[int], None]] = None,
+         from_x0: bool = False) -> dict[str, Any]:
+    """Both estimates side by side (the JSON of ``biped-walk mfpt``), from the period-1 fixed
+    point (or, ``from_x0``, from x0's start state ``(beta/2, x0, -beta/2, cos(beta) x0)``)."""
+    start, start_note = ((initial_state(params), "x0's start state (--x0)") if from_x0
+                         else start_state(params))
     why = stride_map_holds(params, noise)
     t0 = time.monotonic()
     if why is None:

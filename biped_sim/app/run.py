@@ -45,6 +45,7 @@ class RunReport:
     signal: Optional[str] = None
     hint: Optional[str] = None           # what to try instead (e.g. after a fall of the paper law)
     foxglove: Optional[tuple[str, int]] = None   # where the live view was served
+    noise: dict = field(default_factory=dict)    # the noise fields that are on, and the seed
 
     @property
     def exit_code(self) -> int:
@@ -60,7 +61,7 @@ class RunReport:
                                                         if self.wall_s > 0 else None),
                     signal=self.signal, hint=self.hint,
                     foxglove=(f"ws://{self.foxglove[0]}:{self.foxglove[1]}" if self.foxglove
-                              else None))
+                              else None), noise=self.noise)
 
 
 # -- inputs ------------------------------------------------------------------------------
@@ -111,7 +112,7 @@ def run(params: WalkerParams, settings: RunSettings, *, bag: Optional[str] = Non
         except LiveError as exc:
             raise RunError(str(exc)) from None
     t0 = time.monotonic()
-    report = RunReport(bag=bag, foxglove=foxglove)
+    report = RunReport(bag=bag, foxglove=foxglove, noise=params.noise_on())
     bar = CountProgress("walking", settings.steps, "steps", progress)
     try:
         if processes:
@@ -380,6 +381,8 @@ def _wait(done, timeout: float, poll: float = 0.005) -> bool:
 def format_report(report: RunReport) -> str:
     lines = [f"run: {report.state} after {report.steps_walked} steps"
              + (f" - {report.message}" if report.message else "")]
+    if report.noise:
+        lines.append("noise: " + ", ".join(f"{k} {v:g}" for k, v in report.noise.items()))
     if report.fall_step is not None:
         lines.append(f"fall: at step {report.fall_step}")
     if report.hint:

@@ -194,6 +194,11 @@ class WalkerParams(_Table):
         """The seed paper's walker: the fixed guard on level ground (its (6) needs a > 0, c < 0)."""
         return self.guard == PAPER_GUARD and self.slope == 0.0
 
+    def noise_on(self) -> dict[str, Any]:
+        """The noise fields that are on, with the seed ({} without noise)."""
+        on = {n: getattr(self, n) for n in NOISE_FIELDS if n != "noise_seed" and getattr(self, n)}
+        return dict(on, noise_seed=self.noise_seed) if on else {}
+
     @property
     def noisy(self) -> bool:
         """Any noise source is on."""

@@ -98,7 +98,7 @@ class FoxgloveBridge(Node):
                 self.polled[topic] = self._polled_subscription(t)
             else:
                 self.create_subscription(node_support.msg_class(t.type), t.name,
-                                         self._forwarder(topic), node_support.qos(t.name), raw=True)
+                                         self._forwarder(topic), node_support.qos(t.name), raw=True, event_callbacks=node_support.NO_SUB_EVENTS)
         from foxglove.channels import FrameTransformChannel
         self.frames = FrameTransformChannel(contract.FOXGLOVE_FRAMES, context=self.fg)
         self.markers_topic = self.resolve_topic_name(contract.MARKERS)
@@ -106,7 +106,7 @@ class FoxgloveBridge(Node):
             from rclpy.clock import Clock, ClockType
             self.create_timer(self.min_gap, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(ParameterEvent, contract.WALKER_PARAMETERS, self._on_parameter_event,
-                                 node_support.qos(contract.WALKER_PARAMETERS))
+                                 node_support.qos(contract.WALKER_PARAMETERS), event_callbacks=node_support.NO_SUB_EVENTS)
         self.setters = {n: self.create_client(SetParameters, f"/{n}/set_parameters")
                         for n in (contract.SIMULATOR_NODE, contract.CONTROLLER_NODE)}
         self.server = foxglove.start_server(
@@ -132,7 +132,7 @@ class FoxgloveBridge(Node):
         qos = node_support.qos(t.name, depth=1)
         qos = QoSProfile(history=qos.history, depth=1, durability=qos.durability,
                          reliability=ReliabilityPolicy.BEST_EFFORT)
-        sub = self.create_subscription(node_support.msg_class(t.type), t.name, _never, qos, raw=True)
+        sub = self.create_subscription(node_support.msg_class(t.type), t.name, _never, qos, raw=True, event_callbacks=node_support.NO_SUB_EVENTS)
         self._subscriptions.remove(sub)    # rclpy's executors wait on node._subscriptions only
         return sub
 

@@ -17,6 +17,7 @@ from typing import Any, Callable, Iterable, Optional, Sequence
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,6 +27,18 @@ from biped_sim.bag import contract
 from biped_sim.model.params import WalkerParams, check_value, coerce, range_text, spec
 from biped_sim.model.units import join_ns, split_ns
 from biped_sim.ros.environment import setup_environment
+
+#: No QoS event handlers on our publishers and subscriptions (rclpy's default adds an
+#: incompatible-QoS and an incompatible-type one to each). Destroying one at the end of a run
+#: deadlocked the simulator on the hosts tier under 10 % packet loss (CI, test_packet_loss_10_
+#: percent: stuck in rclpy's event_handler __exit__ for the 12 s teardown bound, exit 1 after
+#: walking every step, the main thread holding the GIL). The likely lock is the AB-BA one of
+#: ros2/rmw_fastrtps#890 (fixed upstream after the Jazzy wheels): the event's mutex and then
+#: the DataReader's on one side, a Fast DDS receive thread reporting a lost sample holding the
+#: reader's and waiting for the event's on the other. Without events that pair does not exist. What is lost: the nodes' own log line for a peer
+#: with incompatible QoS (the peer logs it on its side; matched_by sees it unmatched).
+NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class ParamError(Exception):
@@ -120,7 +133,7 @@ class ParameterEcho:
         self._node = node
         self._cls = ParameterEvent
         self.pub = node.create_publisher(ParameterEvent, contract.WALKER_PARAMETERS,
-                                         qos(contract.WALKER_PARAMETERS))
+                                         qos(contract.WALKER_PARAMETERS), event_callbacks=NO_PUB_EVENTS)
         self.published = 0
 
     def _event(self, values: dict[str, Any], stamp_ns: int):

@@ -130,13 +130,13 @@ class Player:
             if note:
                 self.report.notes.append(f"{t}: {note}")
             self.pubs[t] = self.node.create_publisher(node_support.msg_class(info.type), t,
-                                                      qos_profile(d))
+                                                      qos_profile(d), event_callbacks=node_support.NO_PUB_EVENTS)
             self.report.qos[t] = d
             self.report.topic_names[t] = self.pubs[t].topic_name
             self.report.published[t] = 0
         if self.opts.clock_hz is not None:
             self.clock_pub = self.node.create_publisher(Clock, contract.CLOCK,
-                                                        node_support.qos(contract.CLOCK))
+                                                        node_support.qos(contract.CLOCK), event_callbacks=node_support.NO_PUB_EVENTS)
             if contract.CLOCK in self.bag.topics:
                 self.report.notes.append("the recorded /clock is not played: --clock publishes "
                                          "the player's own /clock")

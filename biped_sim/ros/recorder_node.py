@@ -97,7 +97,7 @@ class RecorderNode(Node):
         for t in first:
             self._subscribe(t)
         self.ack_pub = self.create_publisher(Int64MultiArray, contract.RECORDER_ACK,
-                                             node_support.qos(contract.RECORDER_ACK))
+                                             node_support.qos(contract.RECORDER_ACK), event_callbacks=node_support.NO_PUB_EVENTS)
         self._ack = Int64MultiArray()
         labels = ack_labels(ACKED)
         self._ack.layout.dim = [MultiArrayDimension(label=",".join(labels), size=len(labels),
@@ -134,7 +134,7 @@ class RecorderNode(Node):
         self.subs.append((t.name, self.create_subscription(
             node_support.msg_class(t.type), t.name, _never_called,
             node_support.qos(t.name, keep_all=True),
-            raw=True)))
+            raw=True, event_callbacks=node_support.NO_SUB_EVENTS)))
 
     # -- taking, acknowledging, writing ------------------------------------------------
     def drain(self, min_interval: float = 0.0) -> int:

@@ -94,7 +94,7 @@ class SimulatorNode(Node):
         node_support.live_update_validator(self, DECLARED_FIELDS, self._apply_update)
 
         self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type), t,
-                                              node_support.qos(t)) for t in PUBLISHED}
+                                              node_support.qos(t), event_callbacks=node_support.NO_PUB_EVENTS) for t in PUBLISHED}
         self.published = {t: 0 for t in self.pubs}
         self.window: Optional[AckWindow] = None
         if contract.RECORDER_NODE in self.wait_for:
@@ -102,18 +102,18 @@ class SimulatorNode(Node):
                                     max(settings.command_timeout, ACK_MIN_TIMEOUT_S))
             self.ack_sub = self.create_subscription(
                 Int64MultiArray, contract.RECORDER_ACK, self.ack_callback,
-                node_support.qos(contract.RECORDER_ACK))
+                node_support.qos(contract.RECORDER_ACK), event_callbacks=node_support.NO_SUB_EVENTS)
         self.echo = node_support.ParameterEcho(self)
         self.flush_timeout = 5.0
         self.publish_error: Optional[str] = None
         self._late_warned = -1
         self.window_pauses = 0          # times the walk paused for the recorder
         self.torque_sub = self.create_subscription(
-            JointState, contract.HIP_TORQUE_CMD, self.torque_callback, node_support.qos(contract.HIP_TORQUE_CMD))
+            JointState, contract.HIP_TORQUE_CMD, self.torque_callback, node_support.qos(contract.HIP_TORQUE_CMD), event_callbacks=node_support.NO_SUB_EVENTS)
         self.impulse_sub = self.create_subscription(
-            Vector3Stamped, contract.HEEL_IMPULSE_CMD, self.impulse_callback, node_support.qos(contract.HEEL_IMPULSE_CMD))
+            Vector3Stamped, contract.HEEL_IMPULSE_CMD, self.impulse_callback, node_support.qos(contract.HEEL_IMPULSE_CMD), event_callbacks=node_support.NO_SUB_EVENTS)
         self.diag_sub = self.create_subscription(
-            DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS))
+            DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS), event_callbacks=node_support.NO_SUB_EVENTS)
         self.tick_timer = self.create_timer(0.01, self.tick_callback,
                                             clock=RosClock(clock_type=ClockType.STEADY_TIME))
 

@@ -74,8 +74,9 @@ EXPECT: dict[str, Expect] = {
         Expect(0, "agree (Markov inside the Monte Carlo interval): yes"),
     "biped-walk mfpt --plant linear --law exact --noise-impulse 0.05 --walks 4000 --seed 1 --json":
         Expect(0, check=_json_key("mfpt_markov")),
-    "biped-walk mfpt --plant nonlinear --law exact --noise-impulse 0.03 --noise-sensor 0.001 "
-    "--walks 20 --max-steps 2000": Expect(0, "Markov chain: not computed"),
+    "biped-walk mfpt --plant nonlinear --noise-push 0.0001 --walks 100 --max-steps 2000":
+        Expect(0, "Markov chain: not computed", (("--walks 100", "--walks 10"),)),
+    "biped-walk mfpt --noise-sensor 0.0001 --walks 400 --seed 1": Expect(0, "MFPT 5.845 steps"),
     "biped-walk classics --json": Expect(0, check=_json_key("rows")),
     "biped-walk basins": Expect(0, "x0 in (-0.216529186018, -0.2)"),
     "biped-walk basins --law paper --plane offsets --json":

@@ -171,8 +171,9 @@ def test_noise_is_one_table_every_field_validated():
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (["theory", "--noise-impulse", "0.03"], "--noise-impulse is not accepted here"),
-    (["floquet", "--noise-push", "0.01"], "--noise-push is not accepted here"),
+    (["theory", "--noise-impulse", "0.03"], "unrecognized arguments: --noise-impulse"),
+    (["floquet", "--seed", "3"], "unrecognized arguments: --seed"),
+    (["basins", "--noise-push", "0.01"], "unrecognized arguments: --noise-push"),
     (["simulate", "--noise-terrain", "0.01"], "noise_terrain=0.01 is not accepted with plant=linear"),
     (["mfpt", "--noise-sensor", "0.1", "--noise-sensor-theta", "0.1"],
      "--noise-sensor and --noise-sensor-theta are not accepted together"),

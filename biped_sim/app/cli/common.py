@@ -56,7 +56,8 @@ EXAMPLES = {
     "mfpt": """examples:
   biped-walk mfpt --law exact --noise-impulse 0.03 --walks 4000 --seed 1   # the paper's gait: about 100 steps
   biped-walk mfpt --plant linear --law exact --noise-impulse 0.05 --walks 4000 --seed 1 --json
-  biped-walk mfpt --plant nonlinear --law exact --noise-impulse 0.03 --noise-sensor 0.001 --walks 20 --max-steps 2000""",
+  biped-walk mfpt --plant nonlinear --noise-push 0.0001 --walks 100 --max-steps 2000   # hybrid walker: a 0.05 % push falls in ~200 steps
+  biped-walk mfpt --noise-sensor 0.0001 --walks 400 --seed 1    # 1e-4 on all four sensed components: about 6 steps""",
     "sweep": """examples:
   biped-walk sweep --a 110:119:4 --sigma 0.03,0.05 --walks 1000 --out /tmp/sweep.jsonl   # 8 points, 2 workers
   biped-walk sweep --a 117 --sigma 0.02:0.06:5 --out /tmp/sigma.jsonl --workers 1 --json
@@ -105,39 +106,56 @@ def usage_error(error: object, prog: str = "biped-walk") -> int:
     return 2
 
 
-def add_command(sub: Any, name: str, help_: str, json_help: Optional[str] = None
-                ) -> argparse.ArgumentParser:
+def add_command(sub: Any, name: str, help_: str, json_help: Optional[str] = None,
+                noise: bool = False) -> argparse.ArgumentParser:
     """The subparser ``name`` with ``help_`` as help and description, the command's
-    :data:`EXAMPLES` as epilog, the walker parameter flags (:func:`add_param_flags`) and, with
-    ``json_help``, a ``--json`` switch after them."""
+    :data:`EXAMPLES` as epilog, the walker parameter flags (:func:`add_param_flags`; the noise
+    fields only for a command that walks with ``noise``) and, with ``json_help``, a ``--json``
+    switch after them."""
     parser = sub.add_parser(name, help=help_, description=help_, epilog=EXAMPLES[name],
                             formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_param_flags(parser)
+    add_param_flags(parser, noise=noise)
     if json_help is not None:
         parser.add_argument("--json", action="store_true", help=json_help)
     return parser
 
 
 def add_param_flags(parser: argparse.ArgumentParser, table: type = WalkerParams,
-                    title: str = "walker parameters (defaults: the paper's section 4)") -> None:
-    """One flag per field of a parameter table (default WalkerParams), with unit and range."""
+                    title: str = "walker parameters (defaults: the paper's section 4)",
+                    noise: bool = False) -> None:
+    """One flag per field of a parameter table (default WalkerParams), with unit and range;
+    WalkerParams' noise fields only with ``noise`` (in a group of their own)."""
     g = parser.add_argument_group(title)
+    if noise and table is WalkerParams:
+        n = parser.add_argument_group("noise (biped_sim/model/noise.py; 0 is off; seeded, "
+                                      "counter-based draws)")
     for s in specs(table):
-        names = ["--" + s["name"].replace("_", "-")]
-        if s["flag"]:
-            names.insert(0, "--" + s["flag"])
-        unit = f" [{s['unit']}]" if s["unit"] else ""
-        help_ = f"{s['description']}{unit}; {range_text(s['name'])}; default {s['default']}"
-        kw: dict[str, Any] = dict(dest=s["name"], default=None, help=help_.replace("%", "%%"))
-        if s["choices"]:
-            kw["choices"] = s["choices"]
-        else:
-            kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
-        g.add_argument(*names, **kw)
-    if table is WalkerParams:
-        g.add_argument("--noise-sensor", dest="noise_sensor", default=None, metavar="S[,S,S,S]",
+        if table is WalkerParams and s["name"] in NOISE_FIELDS:
+            if not noise:
+                continue
+            _add_flag(n, s)
+            continue
+        _add_flag(g, s)
+    if noise and table is WalkerParams:
+        n.add_argument("--noise-sensor", dest="noise_sensor", default=None, metavar="S[,S,S,S]",
                        help="the four --noise-sensor-* at once: one std. dev. for all four "
-                            "components or theta, theta_dot, gamma, gamma_dot (rad, rad/t_n)")
+                            f"components or theta, theta_dot, gamma, gamma_dot (rad, rad/t_n); "
+                            f"{range_text('noise_sensor_theta')} each; default 0")
+
+
+def _add_flag(g, s: dict) -> None:
+    """The flag of one table field (``--name`` and its short ``flag``), unit, range, default."""
+    names = ["--" + s["name"].replace("_", "-")]
+    if s["flag"]:
+        names.insert(0, "--" + s["flag"])
+    unit = f" [{s['unit']}]" if s["unit"] else ""
+    help_ = f"{s['description']}{unit}; {range_text(s['name'])}; default {s['default']}"
+    kw: dict[str, Any] = dict(dest=s["name"], default=None, help=help_.replace("%", "%%"))
+    if s["choices"]:
+        kw["choices"] = s["choices"]
+    else:
+        kw["metavar"] = (s["flag"] or s["name"]).upper().replace("-", "_")
+    g.add_argument(*names, **kw)
 
 
 def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str, Any]:
@@ -156,18 +174,10 @@ def table_args(args: argparse.Namespace, table: type = WalkerParams) -> dict[str
     return out
 
 
-def params_from_args(args: argparse.Namespace, noise: bool = False) -> WalkerParams:
+def params_from_args(args: argparse.Namespace) -> WalkerParams:
     """The walker parameters of the flags given (the paper's values for the others); a
-    ValueError naming the field, its value and the accepted range for a bad one, and, unless
-    the command walks with ``noise``, for a noise flag (the analyses are of the noiseless walker)."""
-    given = table_args(args)
-    params = WalkerParams.from_mapping(given)
-    if not noise and (params.noisy or "noise_seed" in given):
-        on = [f"--{n.replace('_', '-')}" for n in NOISE_FIELDS if n != "noise_seed" and
-              getattr(params, n)] or ["--seed"]
-        raise ValueError(f"{', '.join(on)} is not accepted here: this command analyses the "
-                         "noiseless walker; the noisy walk is biped-walk simulate, run or mfpt")
-    return params
+    ValueError naming the field, its value and the accepted range for a bad one."""
+    return WalkerParams.from_mapping(table_args(args))
 
 
 steps_type = number(int, 0, 10_000_000)           # steps, transients, kept iterates

@@ -15,7 +15,10 @@ NAME = "mfpt"
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``mfpt`` (walker flags, noise, walks, cap, seed, ``--json``)."""
     parser = add_command(sub, NAME, "mean first-passage time of a noisy walk: Monte Carlo and "
-                         "the Markov chain of the stochastic stride map", json_help="print JSON")
+                         "the Markov chain of the stochastic stride map, from the period-1 "
+                         "fixed point (or --x0's start state); --law defaults to exact here",
+                         json_help="print JSON",
+                         noise=True)
     g = parser.add_argument_group("noise and sampling (biped_sim/model/noise.py; the noise_* "
                                   "flags above)")
     g.add_argument("--walks", type=number(int, 1, 10_000_000), default=4000,
@@ -30,15 +33,21 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def main(args: argparse.Namespace) -> int:
     """Print both estimates and how they were made."""
+    if args.torque_law is None:
+        args.torque_law = "exact"            # the law that walks the gait (the paper's falls)
     try:
-        params = params_from_args(args, noise=True)
+        params = params_from_args(args)
         noise = Noise.of(params)
+        if not noise.any:
+            raise ValueError("no noise source is on: a noiseless walk is deterministic "
+                             "(biped-walk simulate walks it); give a --noise-* flag")
     except ValueError as exc:
         return usage_error(exc)
     from biped_sim.app.mfpt import mfpt, ratio_text
     bar = CountProgress("mfpt:", args.walks, "walks")
     try:
-        out = mfpt(params, noise, args.walks, args.max_steps, cells=args.cells, progress=bar.update)
+        out = mfpt(params, noise, args.walks, args.max_steps, cells=args.cells, progress=bar.update,
+                   from_x0=args.x0 is not None)
     finally:
         bar.done()
     if args.json:
@@ -48,7 +57,8 @@ def main(args: argparse.Namespace) -> int:
     print(f"plant={params.plant} law={params.torque_law} noise: impulse {noise.impulse:g}, torque "
           f"{noise.torque:g}, sensor {', '.join(f'{v:g}' for v in noise.sensor)}, terrain "
           f"{noise.terrain:g}, push {noise.push:g}; seed {noise.seed}")
-    print(f"start: {out['start_note']}: {', '.join(f'{v:.10g}' for v in out['start'])}")
+    print(f"start (theta0, theta_dot0, gamma0, gamma_dot0): {out['start_note']}: "
+          f"{', '.join(f'{v:.10g}' for v in out['start'])}")
     print(f"Monte Carlo ({out['monte_carlo_path']}; {out['walks']} walks, {out['falls']} fell, "
           f"{out['censored']} censored at {out['max_steps']} steps, {out['monte_carlo_s']} s):")
     print(f"  MFPT {ratio_text(out['mfpt_monte_carlo'])} steps, 95 % interval "

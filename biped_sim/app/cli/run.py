@@ -21,7 +21,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``run``: walker and run-settings flags, params file, bag, processes, domain id,
     compression, progress, ``--json``."""
     parser = add_command(sub, NAME, "walk through the ROS 2 nodes (simulator, controller, "
-                         "recorder) over pub/sub")
+                         "recorder) over pub/sub", noise=True)
     add_param_flags(parser, RunSettings, "run settings (the simulator node's parameters)")
     parser.add_argument("--params-file", metavar="YAML", help="a ros__parameters file "
                         "(msg_configs/); flags given on the command line override it")

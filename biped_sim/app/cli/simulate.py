@@ -13,7 +13,8 @@ NAME = "simulate"
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register ``simulate`` (parameter flags, ``--steps``, ``--step-size``, ``--json``)."""
-    parser = add_command(sub, NAME, "walk N steps of a plant under a torque law (reference walker)")
+    parser = add_command(sub, NAME, "walk N steps of a plant under a torque law (reference walker)",
+                         noise=True)
     parser.add_argument("--steps", type=steps_type, default=100, help="steps to walk (default 100)")
     parser.add_argument("--step-size", type=step_size_type, default=None,
                         help="integrator step, normalised time (default 0.05)")
@@ -25,7 +26,7 @@ def main(args: argparse.Namespace) -> int:
     """Walk ``args.steps`` steps (:func:`biped_sim.model.hybrid.walk`); print the stride
     quantities ``x_k, tau_k, u_k, p_k`` (the first and last ten) and the end or the fall."""
     try:
-        params = params_from_args(args, noise=True)
+        params = params_from_args(args)
     except ValueError as exc:
         return usage_error(exc)
     from biped_controller.laws import impulse, torque_law     # numba: lazy (common.py docstring)
@@ -46,6 +47,9 @@ def main(args: argparse.Namespace) -> int:
         return 0
     print(f"plant={params.plant} law={params.torque_law} x0={params.x0:g}: "
           f"walked {r.steps_walked} of {steps} steps")
+    if params.noisy:
+        print("noise: " + ", ".join(f"{k} {v:g}" for k, v in params.noise_on().items())
+              + " (u_k, p_k: what the plant applied)")
     show = range(r.steps_walked) if r.steps_walked <= 20 else list(range(10)) + list(
         range(r.steps_walked - 10, r.steps_walked))
     print(f"{'k':>7}{'x_k':>16}{'tau_k':>12}{'u_k':>14}{'p_k':>14}{'theta0_k - beta/2':>20}")

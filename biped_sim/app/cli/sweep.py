@@ -25,7 +25,9 @@ def values(text: str) -> list[float]:
             lo, hi, n = float(m.group(1)), float(m.group(2)), int(m.group(3))
             if n < 1 or not np.isfinite([lo, hi]).all():
                 raise ValueError
-            return [float(v) for v in np.linspace(lo, hi, n)]
+            # 12 significant digits: lo:hi:n gives 0.039999999999999994 where the same point
+            # typed as 0.04 must resume it
+            return [float(f"{v:.12g}") for v in np.linspace(lo, hi, n)]
         out = [float(t) for t in text.split(",") if t.strip()]
         if not out or not np.isfinite(out).all():
             raise ValueError
@@ -51,14 +53,21 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                         "the default), basins (the stride map's interval and the full walker's "
                         "converged fraction of the rates plane) or bifurcation (the attractor "
                         "of (13), its period)")
-    parser.add_argument("--a", type=values, default=[117.0], help="gains a (default 117)")
-    parser.add_argument("--c", type=values, default=[-5.5], help="offsets c (default -5.5)")
-    parser.add_argument("--sigma", type=values, default=[0.03],
-                        help="push-off noise sigma_p, p units (default 0.03)")
-    parser.add_argument("--walks", type=number(int, 1, 10_000_000), default=1000)
-    parser.add_argument("--max-steps", type=number(int, 1, 100_000_000), default=100_000)
-    parser.add_argument("--seed", type=number(int, 0, 2 ** 63 - 1), default=0)
-    parser.add_argument("--cells", type=number(int, 10, 20_000), default=2000)
+    parser.add_argument("--a", type=values, default=[117.0],
+                        help="gains a: comma-separated or lo:hi:n (default 117)")
+    parser.add_argument("--c", type=values, default=[-5.5],
+                        help="offsets c: comma-separated or lo:hi:n (default -5.5)")
+    g = parser.add_argument_group("--kind mfpt only")
+    g.add_argument("--sigma", type=values, default=None,
+                   help=f"push-off noise sigma_p, p units, in (0, {MAX_SIGMA:g}] (default 0.03)")
+    g.add_argument("--walks", type=number(int, 1, 10_000_000), default=None,
+                   help="Monte Carlo walks per point (default 1000)")
+    g.add_argument("--max-steps", type=number(int, 1, 100_000_000), default=None,
+                   help="cap on the steps of one walk (default 100000)")
+    g.add_argument("--seed", type=number(int, 0, 2 ** 63 - 1), default=None,
+                   help="seed of the noise (default 0)")
+    g.add_argument("--cells", type=number(int, 10, 20_000), default=None,
+                   help="cells of the Markov chain (default 2000)")
     parser.add_argument("--workers", type=number(int, 1, 256), default=2,
                         help="workers of the LocalCluster (default 2; ignored with --scheduler)")
     parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
@@ -75,10 +84,19 @@ def main(args: argparse.Namespace) -> int:
     if args.scheduler is not None and not re.fullmatch(r"tcp://[^\s:/]+:\d{1,5}", args.scheduler):
         return usage_error(f"--scheduler {args.scheduler!r} is not accepted: tcp://HOST:PORT")
     try:
-        if any(not 0.0 < s <= MAX_SIGMA for s in args.sigma):
-            raise ValueError(f"--sigma {args.sigma!r} is not accepted: values in (0, {MAX_SIGMA:g}]")
-        points = grid(args.a, args.c, args.sigma, walks=args.walks, max_steps=args.max_steps,
-                      seed=args.seed, cells=args.cells, kind=args.kind)
+        mfpt_only = {"--sigma": args.sigma, "--walks": args.walks, "--max-steps": args.max_steps,
+                     "--seed": args.seed, "--cells": args.cells}
+        given = [k for k, v in mfpt_only.items() if v is not None]
+        if args.kind != "mfpt" and given:
+            raise ValueError(f"{', '.join(given)} is not accepted with --kind {args.kind}: "
+                             "the noise and sampling options are --kind mfpt's")
+        sigma = args.sigma or [0.03]
+        bad = [v for v in sigma if not 0.0 < v <= MAX_SIGMA]
+        if bad:
+            raise ValueError(f"--sigma {bad[0]:g} is not accepted: values in (0, {MAX_SIGMA:g}]")
+        points = grid(args.a, args.c, sigma, walks=args.walks or 1000,
+                      max_steps=args.max_steps or 100_000, seed=args.seed or 0,
+                      cells=args.cells or 2000, kind=args.kind)
     except ValueError as exc:
         return usage_error(exc)
     bar = CountProgress("sweep:", len(points), "points")
