@@ -95,7 +95,7 @@ def report_data(path: str) -> dict[str, Any]:
     j = a.to_json()
     keep = ("bag", "steps", "x", "tau", "u", "p", "period", "fixed_point_estimate",
             "multiplier_estimate", "theory", "fell", "fall_step", "fall_reason", "final_status",
-            "recovered", "recovery_note", "parameters", "settings", "notes", "segments")
+            "recovered", "recovery_note", "parameters", "settings", "notes", "segments", "noise")
     data = {k: j.get(k) for k in keep}
     data["theory"] = {k: v for k, v in (j.get("theory") or {}).items()
                       if k in ("x01", "lambda01", "a1", "x03", "x04", "tau01", "u01", "p01")}
