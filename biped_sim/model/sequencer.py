@@ -184,7 +184,7 @@ class StepSequencer:
         return self.units.stamp_ns(t_n)
 
     def enter_step(self) -> None:
-        """Step ``k`` begins (after :meth:`take_update`, before its start is published): its
+        """Step ``k`` begins (after :meth:`take_update`, from :meth:`start_step`): its
         ground slope (rough terrain: ``slope + sigma_t xi_k``, :mod:`biped_sim.model.noise`),
         and the state turned into its frame, as :func:`biped_sim.model.hybrid.walk` does."""
         alpha = (self.params.slope if self.noise is None
@@ -194,8 +194,10 @@ class StepSequencer:
         self.ground = alpha
 
     def start_step(self) -> int:
-        """Wait for the torque of step ``k``; the step-start stamp [ns] it must carry."""
-        self.enter_step()                  # a no-op when the node entered it already
+        """Enter step ``k`` (:meth:`enter_step`: its ground, its frame) and wait for its
+        torque; the step-start stamp [ns] the torque must carry (the node publishes the
+        start after this)."""
+        self.enter_step()
         return self._await(Phase.TORQUE, self.stamp_ns(self.t_n))
 
     def _await(self, phase: Phase, ns: int) -> int:

@@ -257,12 +257,10 @@ class SimulatorNode(Node):
             # command is asked for); it is x_N = (3) of the last heel_strike and impulse
             self.finish(OK, "done", f"walked {seq.k} steps")
             return
-        seq.enter_step()
-        ns = seq.stamp_ns(seq.t_n)
+        ns = seq.start_step()            # the state in the step's frame, then published
         self._pub_clock(ns)
         self._joint_state(contract.JOINT_STATES, ns, seq.state, None)
         self._markers(ns, seq.state)
-        seq.start_step()
         self._restart_deadline()
 
     def _restart_deadline(self) -> None:
