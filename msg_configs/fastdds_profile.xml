@@ -75,6 +75,25 @@
           <sec>0</sec>
           <nanosec>100000000</nanosec>
         </heartbeatPeriod>
+        <!-- NACK suppression after a sample is sent to a reader in another process: Fast DDS's
+             default is 0. Fast DDS 2.14 restarts this timer for every sample it sends to such
+             a reader (ReaderProxy::from_unsent_to_status). At 0 it fires after every sample:
+             the event thread wakes up, walks all of the reader's changes under the writer's
+             mutex (convert_status_on_all_changes) and pushes the periodic heartbeat back by a
+             full period. Measured with `perf record` beside a slow foreign reader: that thread
+             took 12-14 % of a core, and the publishing thread queued on the writer's mutex. At
+             50 ms the timer fires only after 50 ms without a send. The periodic heartbeat then
+             reaches a remote recorder while the walk runs, and its positive acknowledgements
+             keep the writer's per-reader list short. Loss repair waits for a pause, as it did
+             at 0, when every sample pushed the heartbeat back.
+             Per publish with a slow foreign reader attached, one process: /clock 33.5 ->
+             20-25 us, joint_states 39 -> 25-31 us (11-15 us without a reader).
+             scripts/bench_foreign.py slow, one process: 80.1 % -> 89.4 % of the rate without
+             a reader. A 1000-step run with processes: 89-94 -> 99-108 steps/s. -->
+        <nackSupressionDuration>
+          <sec>0</sec>
+          <nanosec>50000000</nanosec>
+        </nackSupressionDuration>
       </times>
     </data_writer>
   </profiles>
