@@ -5,21 +5,25 @@
 - floor: the middleware alone: two nodes exchanging the same request/reply pairs and
   publishing the same number of messages of the same types and QoS per step, with prebuilt
   messages and no simulation (the floor controller deserializes every joint state, as the
-  real one does);
+  real one does); never with a recorder (it has no acknowledgement window: a recorder falls
+  behind it);
 - ROS walk: SimulatorNode + ControllerNode in one process (EventsExecutor), without and
   with the recorder writing a bag; and ``--processes`` (startup excluded: timed from the
   first to the last step summary in the bag);
 - real-time factor at the default publish rate; memory over a long run.
 
 Target (issue 3): ROS walk <= 1.25 x (reference + floor) for the same steps, in one process;
-real-time factor >= 100 at the default publish rate; memory flat over 100,000 steps.
+real-time factor >= 100 at the default publish rate; memory flat over 100,000 steps. The walk
+and the floor alternate ``--pairs`` times (a slow spell of the machine hits both); the ratio is
+that of the medians.
 
-    .venv/bin/python scripts/bench_ros.py [--steps 2000] [--memory-steps 100000]
+    .venv/bin/python scripts/bench_ros.py [--steps 2000] [--pairs 3] [--memory-steps 100000]
 """
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -175,32 +179,27 @@ def time_ros_walk(params, settings, bag_path=None, domain=DOMAIN):
         rclpy.try_shutdown(context=ctx)
 
 
-def time_floor(counts, steps, markers, bag_path=None, domain=DOMAIN + 1):
+def time_floor(counts, steps, markers, domain=DOMAIN + 1):
+    """The middleware floor, without a recorder: the floor publishes with no acknowledgement
+    window, so a recorder beside it falls behind its keep_last histories and the time says
+    nothing (measured 31 steps/s, against 101 for the walk with its window)."""
     ctx = node_support.init_context([], domain)
     try:
         fs = FloorSim(ctx, counts, steps, markers)
         fc = FloorController(ctx)
-        rec = RecorderNode(bag_path, context=ctx) if bag_path else None
         ex = node_support.make_executor(ctx)
         ex.add_node(fs)
         ex.add_node(fc)
 
         def ready():
-            if rec:
-                rec.drain()
             return all(p.get_subscription_count() >= (1 if t in (contract.JOINT_STATES, contract.HEEL_STRIKE) else 0)
-                       + (1 if rec else 0) for t, p in fs.pubs.items())
+                       for t, p in fs.pubs.items())
         node_support.spin_until(ex, ready, poll=0.01)
         t0 = time.perf_counter()
         fs.start()
-        node_support.spin_until(ex, lambda: fs.finished, poll=0.05, tick=(lambda: rec.drain(0.01)) if rec else None)
-        if rec:
-            while rec.drain():
-                pass
+        node_support.spin_until(ex, lambda: fs.finished, poll=0.05)
         wall = time.perf_counter() - t0
-        if rec:
-            rec.close()
-        for n in (fs, fc) + ((rec,) if rec else ()):
+        for n in (fs, fc):
             n.destroy_node()
         return wall
     finally:
@@ -261,6 +260,8 @@ def main() -> int:
     ap.add_argument("--process-steps", type=int, default=500)
     ap.add_argument("--memory-steps", type=int, default=100_000)
     ap.add_argument("--plant", default="linear")
+    ap.add_argument("--pairs", type=int, default=3,
+                    help="walk/floor pairs, interleaved; the ratios use the medians (default 3)")
     args = ap.parse_args()
     params = WalkerParams(torque_law="exact", plant=args.plant)
     settings = RunSettings(steps=args.steps)
@@ -271,21 +272,27 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         time_ros_walk(params, RunSettings(steps=20))                  # warm-up (JIT, imports)
         ref = time_reference(params, n)
-        walk, counts, sim_s, markers = time_ros_walk(params, settings)
-        floor = time_floor(counts, n, markers)
-        walk_bag, _, _, _ = time_ros_walk(params, settings, os.path.join(tmp, "w.mcap"), DOMAIN + 4)
-        floor_bag = time_floor(counts, n, markers, os.path.join(tmp, "f.mcap"), DOMAIN + 5)
+        walks, floors, walk_bags = [], [], []
+        for i in range(max(args.pairs, 1)):     # interleaved: a slow spell hits both sides
+            walk, counts, sim_s, markers = time_ros_walk(params, settings)
+            walks.append(walk)
+            floors.append(time_floor(counts, n, markers))
+            walk_bags.append(time_ros_walk(params, settings, os.path.join(tmp, f"w{i}.mcap"), DOMAIN + 4)[0])
+            print(f"  pair {i + 1}: walk / (reference + floor) = {walks[-1] / (ref + floors[-1]):.3f}",
+                  flush=True)
+        walk, floor = statistics.median(walks), statistics.median(floors)
+        walk_bag = statistics.median(walk_bags)
+        print(f"medians of {len(walks)} pairs; per-pair ratios "
+              f"{min(w / (ref + f) for w, f in zip(walks, floors)):.3f}-"
+              f"{max(w / (ref + f) for w, f in zip(walks, floors)):.3f}")
         msgs = sum(counts.values())
         print(f"messages per step: {msgs / n:.1f} ({', '.join(f'{t} {c}' for t, c in counts.items())})")
         print(f"{'':32} {'wall s':>8} {'steps/s':>10}")
         for name, t in (("reference walker (no ROS)", ref), ("middleware floor", floor),
-                        ("ROS walk, one process", walk), ("floor + recorder", floor_bag),
-                        ("ROS walk + recorder", walk_bag)):
+                        ("ROS walk, one process", walk), ("ROS walk + recorder", walk_bag)):
             print(f"  {name:30} {t:8.3f} {n / t:10,.0f}")
         r1 = walk / (ref + floor)
-        r2 = walk_bag / (ref + floor_bag)
         print(f"ratio ROS walk / (reference + floor)            = {r1:.3f}  (target <= 1.25)")
-        print(f"ratio ROS walk+rec / (reference + floor+rec)    = {r2:.3f}")
         print(f"real-time factor, one process, no bag           = {sim_s / walk:,.0f}  (target >= 100)")
         print(f"real-time factor, one process, recording        = {sim_s / walk_bag:,.0f}")
         rep, total, pwalk, nsum = processes_rate(params, RunSettings(steps=args.process_steps), tmp)
