@@ -32,18 +32,12 @@
 # recorder has taken it has received, every sample it has not received is still in the writer's
 # history, and reliable delivery repairs any loss from it. A recorder that stops acknowledging for
 # command_timeout ends the run (timeout), as a controller that stops answering does.
-# `depth` is also the depth a keep_last reader of the topic should use. It is kept small: Fast DDS
-# 2.14 keeps, per reader in another process, a list of the samples that reader has not
-# acknowledged, and drops the oldest entry with a memmove of the whole list at every publish once
-# the history is full (ReaderProxy::change_has_been_removed, seen with perf). With a slow foreign
-# reader, whose list stays full, that cost grows with depth. Going from 2000 to 500 on joint_states
-# and /clock cut 4-8 us from each publish (26-29 -> 21-23 us for /clock). A run with processes
-# walked about 2 % slower, from more pauses for the recorder's acknowledgements. `recorded: false` marks the
+# `depth` is also the depth a keep_last reader of the topic should use. `recorded: false` marks the
 # one control topic the recorder does not store (its own acknowledgements).
 topics:
   - topic: joint_states
     type: sensor_msgs/msg/JointState
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 2000}
     units: "position rad, velocity rad/s, effort N m (effort[1] = hip torque on the swing leg)"
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
@@ -54,7 +48,7 @@ topics:
       ended the previous step (step 0: stamp 0); swing samples carry effort [0, hip torque].
   - topic: /clock
     type: rosgraph_msgs/msg/Clock
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 2000}
     units: "s (sim time)"
     publisher: biped_simulator
     subscribers: [every node with use_sim_time, biped_recorder]
