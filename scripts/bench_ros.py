@@ -282,9 +282,8 @@ def main() -> int:
                   flush=True)
         walk, floor = statistics.median(walks), statistics.median(floors)
         walk_bag = statistics.median(walk_bags)
-        print(f"medians of {len(walks)} pairs; per-pair ratios "
-              f"{min(w / (ref + f) for w, f in zip(walks, floors)):.3f}-"
-              f"{max(w / (ref + f) for w, f in zip(walks, floors)):.3f}")
+        ratios = [w / (ref + f) for w, f in zip(walks, floors)]
+        print(f"medians of {len(walks)} pairs; per-pair ratios {min(ratios):.3f}-{max(ratios):.3f}")
         msgs = sum(counts.values())
         print(f"messages per step: {msgs / n:.1f} ({', '.join(f'{t} {c}' for t, c in counts.items())})")
         print(f"{'':32} {'wall s':>8} {'steps/s':>10}")
