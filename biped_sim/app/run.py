@@ -90,11 +90,17 @@ def node_parameters(params: WalkerParams, settings: RunSettings, recorder: bool 
 def run(params: WalkerParams, settings: RunSettings, *, bag: Optional[str] = None,
         processes: bool = False, domain_id: int = 0, progress: Optional[bool] = None,
         compression: str = "zstd", stop=None, overwrite: bool = False,
-        foxglove: Optional[tuple[str, int]] = None) -> RunReport:
+        foxglove: Optional[tuple[str, int]] = None,
+        hang_exit_code: Optional[int] = None) -> RunReport:
     """Walk ``settings.steps`` steps through the ROS nodes; record to ``bag`` if given (an
     existing file only with ``overwrite``: refused here, before any node starts); with
     ``foxglove`` (host, port) a Foxglove bridge serves the walk live
-    (:mod:`biped_sim.ros.foxglove_bridge`) and the simulator waits for it."""
+    (:mod:`biped_sim.ros.foxglove_bridge`) and the simulator waits for it.
+
+    The walk's loop is bounded (:class:`~biped_sim.ros.node_support.HangGuard`): should it
+    not come round for ``LOOP_STALL_S`` (a call into DDS that never returns), every thread's
+    stack goes to stderr and, with ``hang_exit_code`` (the console script's), the process
+    ends with it; the bag then holds what was flushed, as after a SIGKILL."""
     from biped_sim.ros import node_support
     if stop is None:
         stop = node_support.StopFlag().install()
@@ -114,11 +120,15 @@ def run(params: WalkerParams, settings: RunSettings, *, bag: Optional[str] = Non
     t0 = time.monotonic()
     report = RunReport(bag=bag, foxglove=foxglove, noise=params.noise_on())
     bar = CountProgress("walking", settings.steps, "steps", progress)
+    guard = node_support.HangGuard("biped-walk run", "the walk's loop",
+                                   exit_code=hang_exit_code)
     try:
         if processes:
-            _run_processes(params, settings, bag, domain_id, bar, compression, stop, report)
+            _run_processes(params, settings, bag, domain_id, bar, compression, stop, report,
+                           guard)
         else:
-            _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report)
+            _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report,
+                            guard)
     finally:
         bar.done()
         report.wall_s = time.monotonic() - t0
@@ -167,7 +177,8 @@ def _finish_report(report: RunReport, outcome: dict[str, Any], recorder, sim_t_s
     report.sim_s = sim_t_s
 
 
-def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
+def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, report,
+                    guard) -> None:
     from biped_sim.ros import node_support
     from biped_sim.ros.recorder_node import RecorderNode
     from biped_sim.ros.simulator_node import SimulatorNode
@@ -206,12 +217,14 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
                 return False
             return recorder.poll()      # complete: both final statuses and every message
 
-        node_support.spin_until(ex, done, stop, poll=0.1)
-        if stop:
-            report.signal = stop.signal
-            sim.stop(f"stopped by {stop.signal}")
-            if recorder is not None:
-                node_support.spin_until(ex, recorder.poll, None, timeout=2.0, poll=0.05)
+        with guard:
+            node_support.spin_until(ex, done, stop, poll=0.1, tick=guard.beat)
+            if stop:
+                report.signal = stop.signal
+                sim.stop(f"stopped by {stop.signal}")
+                if recorder is not None:
+                    node_support.spin_until(ex, recorder.poll, None, timeout=2.0, poll=0.05,
+                                            tick=guard.beat)
         bar.update(sim.k, force=True)
     finally:
         if recorder is not None:
@@ -228,7 +241,8 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
         node_support.teardown(ctx, [*nodes, recorder], ex)
 
 
-def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report) -> None:
+def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report,
+                   guard) -> None:
     """The ``--processes`` run: the recorder here, the simulator and the controller as child
     processes (:func:`_start_children`) over DDS; followed until the walk ends
     (:func:`_walk_done`) or ``stop``, then the children are reaped and the report filled in."""
@@ -256,14 +270,16 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
                                 overwrite=scratch is not None)      # mkstemp made the scratch
         children = _start_children(params_file, env, report.foxglove)
         sim_proc = children[0]
-        while not _walk_done(sim_proc, recorder, bar) and not stop:
-            time.sleep(0.005)
-        if stop:
-            report.signal = stop.signal
-            for ch in children:
-                if ch.poll() is None:
-                    ch.send_signal(signal.Signals[stop.signal])     # the same stop signal
-            _wait(recorder.poll, 3.0)
+        with guard:
+            while not _walk_done(sim_proc, recorder, bar) and not stop:
+                guard.beat()
+                time.sleep(0.005)
+            if stop:
+                report.signal = stop.signal
+                for ch in children:
+                    if ch.poll() is None:
+                        ch.send_signal(signal.Signals[stop.signal])     # the same stop signal
+                _wait(recorder.poll, 3.0)
         if report.foxglove is not None and children[-1].poll() is None:
             children[-1].terminate()            # the bridge serves until told to stop
         _reap(children)

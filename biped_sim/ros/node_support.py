@@ -436,9 +436,86 @@ def check_overrides(node) -> None:
                          f"{', '.join(sorted(known))}")
 
 
+#: wall seconds a loop of the stack (a node's spin, the recorder's drain, the parent of a
+#: ``--processes`` run) may go without coming round before it counts as hung
+#: (:class:`HangGuard`). A turn normally takes milliseconds (lockstep callbacks, a drain); the
+#: suite with two CPU hogs beside it showed gaps of 3 s. One ``--processes`` run in 20 with a
+#: SIGKILLed foreign reader once hung in the parent's drain, never returning (issue 9)
+LOOP_STALL_S = 30.0
 #: wall seconds the ROS 2 teardown (nodes, context, DDS participant) may take before a
 #: console script gives up on it (:func:`teardown`); normally it takes well under 1 s
 TEARDOWN_GRACE_S = 10.0
+#: after a guard's deadline, faulthandler's C thread acts this much later: the guard's Python
+#: thread did not (the hung call holds the GIL)
+BACKSTOP_S = 2.0
+#: a guard re-arms faulthandler's timer at most this often (each arming starts a thread)
+REARM_S = 1.0
+
+
+class HangGuard:
+    """A bound on a loop that must keep coming round, or on one call that must end.
+
+    Inside the ``with`` block the loop calls :meth:`beat` at every turn. When ``seconds`` pass
+    without one, a daemon thread writes one line, ``"<prog>: <what> ... ; stacks:"``, and every
+    thread's stack to stderr, then ends the process with ``exit_code``: a call into rclpy or
+    DDS that never returns costs ``seconds``, not forever. With ``exit_code`` None (a library
+    call, e.g. inside pytest) it only writes, once, and the caller goes on waiting. Should that
+    thread never get the GIL (the hung call holds it), faulthandler's own C thread dumps the
+    stacks :data:`BACKSTOP_S` later and exits 1 (with ``exit_code`` None: dumps only).
+    ``seconds`` defaults to :data:`LOOP_STALL_S`. ``keep_armed`` leaves the guard armed after
+    the block, for a process about to exit (:func:`teardown`: the interpreter's exit may hang
+    too).
+    """
+
+    def __init__(self, prog: str, what: str, seconds: Optional[float] = None,
+                 exit_code: Optional[int] = None, keep_armed: bool = False, hung_text: str = ""):
+        self.prog, self.what = prog, what
+        self.seconds = float(LOOP_STALL_S if seconds is None else seconds)
+        self.exit_code, self.keep_armed = exit_code, keep_armed
+        self.hung_text = hung_text or (f"made no progress for {self.seconds:g} s (a call into "
+                                       "ROS 2 / DDS that does not return)")
+        self._done = threading.Event()
+        self._last = self._armed = 0.0
+
+    def __enter__(self) -> "HangGuard":
+        self._last = self._armed = time.monotonic()
+        self._arm()
+        threading.Thread(target=self._watch, daemon=True, name="hang guard").start()
+        return self
+
+    def _arm(self) -> None:
+        faulthandler.dump_traceback_later(self.seconds + BACKSTOP_S,
+                                          exit=self.exit_code is not None)
+
+    def beat(self) -> None:
+        """The loop came round."""
+        now = time.monotonic()
+        self._last = now
+        if now - self._armed > REARM_S:
+            self._armed = now
+            self._arm()
+
+    def _watch(self) -> None:
+        while not self._done.wait(min(1.0, self.seconds / 4)):
+            if time.monotonic() - self._last > self.seconds:
+                self._hung()
+                return
+
+    def _hung(self) -> None:
+        exiting = ("" if self.exit_code is None
+                   else f"exiting with the run's code {self.exit_code}; ")
+        who = f"{self.prog}: " if self.prog else ""
+        sys.stderr.write(f"{who}{self.what} {self.hung_text}; {exiting}stacks:\n")
+        faulthandler.dump_traceback(all_threads=True)
+        sys.stderr.flush()
+        if self.exit_code is not None:
+            os._exit(self.exit_code)
+        faulthandler.cancel_dump_traceback_later()      # written once
+
+    def __exit__(self, *exc) -> None:
+        if not self.keep_armed:
+            self._done.set()
+            faulthandler.cancel_dump_traceback_later()
 
 
 def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[int] = None,
@@ -450,14 +527,10 @@ def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[
     teardown (or the interpreter's exit after it) hang for :data:`TEARDOWN_GRACE_S` (a DDS
     thread that never joins), the process prints every thread's stack and ends with that
     code: the run's outcome, already final, is kept and nothing waits forever. In a library
-    call (``exit_code`` None) a hang only prints the stacks."""
-    faulthandler.dump_traceback_later(TEARDOWN_GRACE_S + (2.0 if exit_code is not None else 0),
-                                      exit=exit_code is not None)
-    if exit_code is not None:
-        timer = threading.Timer(TEARDOWN_GRACE_S, _teardown_hung, (prog, exit_code))
-        timer.daemon = True
-        timer.start()
-    try:
+    call (``exit_code`` None) a hang only prints the stacks (:class:`HangGuard`)."""
+    with HangGuard(prog, "the ROS 2 shutdown", TEARDOWN_GRACE_S, exit_code,
+                   keep_armed=exit_code is not None,
+                   hung_text=f"did not end within {TEARDOWN_GRACE_S:g} s (a DDS thread hangs)"):
         for node in nodes:
             if node is not None:
                 node.destroy_node()
@@ -465,17 +538,6 @@ def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[
             executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown(context=ctx)
         ctx.destroy()
-    finally:
-        if exit_code is None:
-            faulthandler.cancel_dump_traceback_later()
-
-
-def _teardown_hung(prog: str, code: int) -> None:
-    sys.stderr.write(f"{prog}: the ROS 2 shutdown did not end within {TEARDOWN_GRACE_S:g} s "
-                     f"(a DDS thread hangs); exiting with the run's code {code}; stacks:\n")
-    faulthandler.dump_traceback(all_threads=True)
-    sys.stderr.flush()
-    os._exit(code)
 
 
 def env_domain_id() -> Optional[int]:
@@ -594,13 +656,16 @@ def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], pro
         executor = make_executor(ctx)
         executor.add_node(node)
         peer_gone = getattr(node, "peer_gone", lambda: False)
-        spin_until(executor, lambda: node.finished or peer_gone(), stop)
-        if stop:
-            node.stop(f"stopped by {stop.signal}")
-            code = contract.signal_exit_code(stop.signal)
-        else:
-            code = 0 if getattr(node, "succeeded", True) else 1
-        spin_until(executor, node.flushed, None, timeout=node.flush_timeout)
+        with HangGuard(prog, "the node's loop", exit_code=code) as guard:
+            spin_until(executor, lambda: node.finished or peer_gone(), stop, tick=guard.beat)
+            if stop:
+                node.stop(f"stopped by {stop.signal}")
+                code = contract.signal_exit_code(stop.signal)
+            else:
+                code = 0 if getattr(node, "succeeded", True) else 1
+            guard.exit_code = code
+            spin_until(executor, node.flushed, None, timeout=node.flush_timeout,
+                       tick=guard.beat)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
     finally:

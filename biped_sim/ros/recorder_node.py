@@ -441,8 +441,10 @@ def main(args=None) -> int:
             code = 2
             return code
         node.get_logger().info(f"recording to {path}")
-        while not node.poll() and not stop:
-            time.sleep(0.005)
+        with node_support.HangGuard("biped-record", "the recording loop", exit_code=1) as guard:
+            while not node.poll() and not stop:
+                guard.beat()
+                time.sleep(0.005)
         if stop:
             node.close(f"stopped by {stop.signal}")
             code = contract.signal_exit_code(stop.signal)

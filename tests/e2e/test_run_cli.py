@@ -3,11 +3,12 @@
 Tier 3 of the test plan. The runs of this module (``scenarios``) are started together with the
 other e2e runs by the session fixture ``runs`` (tests/e2e/conftest.py, :mod:`e2e_runs`) and
 each test asserts on its own; reference values come from the core's reference walker (no
-middleware). Domain ids: 8, 9, 19, 25-27, 30, 33-35 (one per run).
+middleware). Domain ids: 8, 9, 19, 25-27, 30-35, 72-78, 99, 158, 159 (one per run).
 """
 from __future__ import annotations
 
 import json
+import sys
 import signal
 import subprocess
 import time
@@ -319,3 +320,47 @@ def test_many_samples_per_step_do_not_deadlock_the_lockstep(tmp_path):
     assert rep["state"] == "done" and rep["steps_walked"] == 2, rep
     assert rep["published"]["joint_states"] > 2 * 10_000, rep["published"]
     assert_complete_bag(str(bag), 2)
+
+
+HUNG_DRAIN = """
+import sys, time
+from biped_sim.ros import node_support
+from biped_sim.ros.recorder_node import RecorderNode
+node_support.LOOP_STALL_S = 3.0
+drain = RecorderNode.drain
+
+
+def hung_drain(self, *args, **kwargs):
+    if self.steps_recorded >= 300:          # well past the first flushed chunk
+        while True:
+            time.sleep(1)
+    return drain(self, *args, **kwargs)
+
+
+RecorderNode.drain = hung_drain
+sys.argv = ["biped-walk", *sys.argv[1:]]
+from biped_sim.app.cli.main import entry
+entry()
+"""
+
+
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+def test_a_hung_recorder_loop_ends_the_run_with_the_stacks_and_a_readable_bag(tmp_path,
+                                                                               processes):
+    """Issue 9: one --processes run in 20 with a SIGKILLed foreign reader hung in the parent's
+    recorder and never exited. Whatever hangs there now (here: a drain that never returns)
+    ends the run after LOOP_STALL_S (cut to 3 s) with one line naming the loop, the stacks and
+    exit 1; the children die with the parent, and the bag holds what was flushed (read as a
+    SIGKILLed recorder's is)."""
+    bag = tmp_path / "hung.mcap"
+    domain = 158 + processes
+    run_args = run_argv(domain, *LONG, "--bag", str(bag), *(["--processes"] * processes))
+    argv = [sys.executable, "-c", HUNG_DRAIN, *run_args[len(EXE):]]
+    r = subprocess.run(argv, capture_output=True, text=True, env=env(domain), timeout=180)
+    assert r.returncode == 1, (r.returncode, r.stderr[-3000:])
+    assert ("biped-walk run: the walk's loop made no progress for 3 s (a call into ROS 2 / DDS "
+            "that does not return); exiting with the run's code 1; stacks:") in r.stderr, \
+        r.stderr[-3000:]
+    assert "in hung_drain" in r.stderr, "no stack of the hung loop"
+    walked = open_bag(str(bag))
+    assert walked.recovered and walked.topics["/step_summary"].count >= 100, walked.recovery_note

@@ -1,10 +1,14 @@
-"""``node_support.teardown``: the ROS 2 teardown of a console script never hangs the process.
+"""``node_support.teardown`` and ``HangGuard``: nothing of a console script hangs forever.
 
 A DDS thread that never joins (seen once in CI: a simulator whose walk had ended ``done``
 hung 120 s in its teardown) must cost at most ``TEARDOWN_GRACE_S``; the process then prints
 every thread's stack and exits with the run's code. Each case runs in a child process
 (domain id 96) with the grace cut to 0.5 s; no wall time is asserted, only exit codes and
 what the process printed.
+
+The same guard bounds every loop of the stack (a node's spin, the recorder's loop, the parent of
+a ``--processes`` run): one ``--processes`` run in 20 with a SIGKILLed foreign reader once hung
+in the parent's drain and never exited (issue 9). Those cases run with ``seconds`` 0.5.
 """
 from __future__ import annotations
 
@@ -98,4 +102,85 @@ def test_a_library_teardown_that_hangs_prints_the_stacks_and_waits():
     """)
     assert done.returncode == 0, done.stderr
     assert "returned" in done.stdout
-    assert "Timeout" in done.stderr and "destroy_node" in done.stderr, done.stderr
+    assert done.stderr.count("the ROS 2 shutdown did not end within 0.5 s") == 1, done.stderr
+    assert done.stderr.startswith("the ROS 2 shutdown"), "no prog: no prefix"
+    assert "exiting" not in done.stderr
+    assert "destroy_node" in done.stderr, done.stderr
+
+
+GUARD = textwrap.dedent(f"""
+    import sys, time
+    sys.path.insert(0, {str(ROOT)!r})
+    from biped_sim.ros import node_support
+    def hung_call():
+        while True:
+            time.sleep(1)
+""")
+
+
+def run_guarded(body: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", GUARD + textwrap.dedent(body)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_loop_that_stops_coming_round_ends_with_its_code_and_the_stacks():
+    done = run_guarded("""
+        with node_support.HangGuard("probe", "the probe loop", 0.5, exit_code=1) as g:
+            for _ in range(20):
+                g.beat()
+                time.sleep(0.01)
+            hung_call()
+        print("not reached")
+    """)
+    assert done.returncode == 1, done.stderr
+    assert "not reached" not in done.stdout
+    assert ("probe: the probe loop made no progress for 0.5 s (a call into ROS 2 / DDS that "
+            "does not return); exiting with the run's code 1; stacks:") in done.stderr, done.stderr
+    assert "hung_call" in done.stderr, "no stack of the hung loop"
+
+
+def test_a_loop_that_keeps_coming_round_is_left_alone():
+    """Beats every 10 ms for 2.5 s under a 1 s bound: no line, and the block's end disarms
+    faulthandler's timer too (the process then sleeps past the bound and exits 0)."""
+    done = run_guarded("""
+        with node_support.HangGuard("probe", "the probe loop", 1.0, exit_code=1) as g:
+            t_end = time.monotonic() + 2.5
+            while time.monotonic() < t_end:
+                g.beat()
+                time.sleep(0.01)
+        time.sleep(1.0 + node_support.BACKSTOP_S + 0.5)
+        print("done")
+    """)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "done"
+    assert done.stderr == ""
+
+
+def test_a_loop_that_holds_the_gil_still_ends():
+    """The guard's thread cannot run; faulthandler's C thread dumps and exits 1."""
+    done = run_guarded("""
+        import re
+        with node_support.HangGuard("probe", "the probe loop", 0.5, exit_code=0) as g:
+            g.beat()
+            re.match(r"(a+)+$", "a" * 60 + "b")           # backtracks for ages, GIL held
+        print("not reached")
+    """)
+    assert done.returncode == 1, done.stderr
+    assert "not reached" not in done.stdout
+    assert "Timeout" in done.stderr and "run_guarded" not in done.stderr, done.stderr
+
+
+def test_a_library_guard_writes_once_and_waits():
+    """Without an exit code (the library's ``run()``, e.g. inside pytest) a stall is reported
+    once; the loop then comes round again and the caller's process goes on."""
+    done = run_guarded("""
+        with node_support.HangGuard("probe", "the probe loop", 0.5) as g:
+            g.beat()
+            time.sleep(1.5)                   # a stall, not a hang
+            g.beat()
+        print("returned")
+    """)
+    assert done.returncode == 0, done.stderr
+    assert "returned" in done.stdout
+    assert done.stderr.count("probe: the probe loop made no progress for 0.5 s") == 1, done.stderr
+    assert "exiting" not in done.stderr and "Timeout" not in done.stderr, done.stderr
