@@ -184,7 +184,8 @@ class ControllerNode(Node):
         self.last_stamp_ns = max(self.last_stamp_ns, stamp_ns)
 
     def _pub(self, pub, msg) -> bool:
-        ok = node_support.publish_or_report(pub, msg, self._publish_failed)
+        ok = node_support.publish_or_report(pub, msg, self._publish_failed,
+                                            self.get_logger().warn)
         if ok:
             self.published[pub.topic_name.rsplit("/", 1)[-1]] += 1
         return ok

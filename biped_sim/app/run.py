@@ -156,6 +156,14 @@ def _parameters_record(params: WalkerParams, settings: RunSettings, processes: b
     return rec
 
 
+def _recorder_timeouts(settings: RunSettings) -> dict[str, float]:
+    """The recorder's bounds from the run's own settings (``--startup-timeout``,
+    ``--command-timeout``), as ``biped-record`` takes them from its flags: a longer
+    command_timeout must not leave the recorder ending a stalled walk after the default's."""
+    return dict(startup_timeout=settings.startup_timeout,
+                silence_timeout=2 * settings.command_timeout)
+
+
 def _overrides(values: dict[str, Any]):
     from rclpy.parameter import Parameter
     return [Parameter(k, value=v) for k, v in values.items()]
@@ -198,7 +206,8 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
             report.foxglove = (host, nodes[-1].port)        # port 0: the one it got
         if bag is not None:
             recorder = RecorderNode(bag, context=ctx, compression=compression,
-                                    parameters=_parameters_record(params, settings, False, domain_id))
+                                    parameters=_parameters_record(params, settings, False, domain_id),
+                                    **_recorder_timeouts(settings))
         sim = SimulatorNode(context=ctx,
                             parameter_overrides=_overrides(per_node[contract.SIMULATOR_NODE]))
         ctl = ControllerNode(context=ctx,
@@ -267,7 +276,8 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     try:
         recorder = RecorderNode(bag, context=ctx, compression=compression,
                                 parameters=_parameters_record(params, settings, True, domain_id),
-                                overwrite=scratch is not None)      # mkstemp made the scratch
+                                overwrite=scratch is not None,      # mkstemp made the scratch
+                                **_recorder_timeouts(settings))
         children = _start_children(params_file, env, report.foxglove)
         sim_proc = children[0]
         with guard:

@@ -112,15 +112,31 @@ def qos_dict(profile: QoSProfile) -> dict[str, Any]:
                 avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-def publish_or_report(pub, msg, on_error: Callable[[str], None]) -> bool:
+#: wall seconds after which one publish counts as stalled and is logged (a publish takes
+#: microseconds; Fast DDS 2.14 blocks a send 10 s per attempt on the shared-memory port of a
+#: reader that died holding the port's lock, README "Why a SIGKILLed reader can end the walk")
+SLOW_PUBLISH_S = 1.0
+
+
+def publish_or_report(pub, msg, on_error: Callable[[str], None],
+                      on_slow: Optional[Callable[[str], None]] = None) -> bool:
     """``pub.publish(msg)``; a failure (e.g. rcl's "cannot publish data") goes to ``on_error``
-    with one line naming the topic, instead of a traceback. True when published."""
+    with one line naming the topic, instead of a traceback. A publish that took longer than
+    :data:`SLOW_PUBLISH_S` goes to ``on_slow`` (one line, with its likely cause). True when
+    published."""
+    t0 = time.monotonic()
     try:
         pub.publish(msg)
-        return True
     except Exception as exc:          # rclpy raises RCLError (not importable by a stable name)
         on_error(f"publishing on {pub.topic_name} failed: {str(exc).splitlines()[0]}")
         return False
+    took = time.monotonic() - t0
+    if took > SLOW_PUBLISH_S and on_slow is not None:
+        on_slow(f"publishing on {pub.topic_name} took {took:.1f} s: Fast DDS blocked in a send, "
+                "most likely to the shared-memory port of a reader that died (SIGKILL) holding "
+                "the port's lock, which costs every sender up to 10 s per attempt (README 'Why a "
+                "SIGKILLed reader can end the walk')")
+    return True
 
 
 class ParameterEcho:
@@ -439,9 +455,11 @@ def check_overrides(node) -> None:
 #: wall seconds a loop of the stack (a node's spin, the recorder's drain, the parent of a
 #: ``--processes`` run) may go without coming round before it counts as hung
 #: (:class:`HangGuard`). A turn normally takes milliseconds (lockstep callbacks, a drain); the
-#: suite with two CPU hogs beside it showed gaps of 3 s. One ``--processes`` run in 20 with a
-#: SIGKILLed foreign reader once hung in the parent's drain, never returning (issue 9)
-LOOP_STALL_S = 30.0
+#: suite with two CPU hogs beside it showed gaps of 3 s, and a Fast DDS send to the port of a
+#: reader that died holding its lock blocks 10 s per attempt (SLOW_PUBLISH_S; once over 60 s).
+#: One ``--processes`` run in 20 with a SIGKILLed foreign reader once hung in the parent's
+#: drain, never returning (issue 9)
+LOOP_STALL_S = 60.0
 #: wall seconds the ROS 2 teardown (nodes, context, DDS participant) may take before a
 #: console script gives up on it (:func:`teardown`); normally it takes well under 1 s
 TEARDOWN_GRACE_S = 10.0

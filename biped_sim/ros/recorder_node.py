@@ -183,7 +183,8 @@ class RecorderNode(Node):
 
     def _acknowledge(self, now: float, closed: bool = False) -> None:
         self._ack.data = [self.counts[t] for t in ACKED] + [int(closed), int(self.hearing)]
-        node_support.publish_or_report(self.ack_pub, self._ack, self.get_logger().warn)
+        log = self.get_logger().warn
+        node_support.publish_or_report(self.ack_pub, self._ack, log, log)
         self._last_ack = now
 
     def _take(self, topic: str, data, recv: int, src: int) -> None:

@@ -169,7 +169,8 @@ class SimulatorNode(Node):
 
     # -- publishing --------------------------------------------------------------------
     def _pub(self, topic: str, msg) -> None:
-        if node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed):
+        if node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed,
+                                          self.get_logger().warn):
             self.published[topic] += 1
             if self.window is not None:
                 self.window.count(topic)

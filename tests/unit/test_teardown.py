@@ -16,6 +16,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -184,3 +185,40 @@ def test_a_library_guard_writes_once_and_waits():
     assert "returned" in done.stdout
     assert done.stderr.count("probe: the probe loop made no progress for 0.5 s") == 1, done.stderr
     assert "exiting" not in done.stderr and "Timeout" not in done.stderr, done.stderr
+
+
+# -- a publish that stalls is named; the recorder of `run` takes the run's own bounds ------------
+class _Pub:
+    topic_name = "/joint_states"
+
+    def __init__(self, delay=0.0, error=None):
+        self.delay, self.error = delay, error
+
+    def publish(self, msg):
+        time.sleep(self.delay)
+        if self.error:
+            raise RuntimeError(self.error)
+
+
+def test_a_stalled_publish_is_logged_with_its_likely_cause(monkeypatch):
+    from biped_sim.ros import node_support
+    monkeypatch.setattr(node_support, "SLOW_PUBLISH_S", 0.05)
+    errors, slow = [], []
+    assert node_support.publish_or_report(_Pub(), None, errors.append, slow.append)
+    assert slow == [] and errors == []
+    assert node_support.publish_or_report(_Pub(delay=0.2), None, errors.append, slow.append)
+    assert errors == [] and len(slow) == 1, slow
+    assert slow[0].startswith("publishing on /joint_states took 0.")
+    assert "shared-memory port of a reader that died" in slow[0]
+    assert not node_support.publish_or_report(_Pub(error="cannot publish data\nat rcl.c:1"),
+                                              None, errors.append, slow.append)
+    assert errors == ["publishing on /joint_states failed: cannot publish data"], errors
+
+
+def test_runs_recorder_takes_the_runs_command_and_startup_timeouts():
+    """A --command-timeout of 45 s left run's recorder ending a stalled walk after the
+    default's 20 s of silence (found with a SIGKILLed foreign reader, issue 9)."""
+    from biped_sim.app.run import _recorder_timeouts
+    from biped_sim.model.params import RunSettings
+    got = _recorder_timeouts(RunSettings(command_timeout=45.0, startup_timeout=7.0))
+    assert got == {"startup_timeout": 7.0, "silence_timeout": 90.0}
