@@ -54,6 +54,7 @@ class ControllerNode(Node):
 
     def __init__(self, *, context=None, parameter_overrides=None, name: str = contract.CONTROLLER_NODE):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
+        self._warn = self.get_logger().warn     # a publish over SLOW_PUBLISH_S (hot path)
         values = node_support.declare_table(self, FIELDS)
         self._configure(values)
         integrator.warm_up(plant_id(self.params.plant))   # before the graph sees us ready
@@ -184,8 +185,7 @@ class ControllerNode(Node):
         self.last_stamp_ns = max(self.last_stamp_ns, stamp_ns)
 
     def _pub(self, pub, msg) -> bool:
-        ok = node_support.publish_or_report(pub, msg, self._publish_failed,
-                                            self.get_logger().warn)
+        ok = node_support.publish_or_report(pub, msg, self._publish_failed, self._warn)
         if ok:
             self.published[pub.topic_name.rsplit("/", 1)[-1]] += 1
         return ok
@@ -258,7 +258,8 @@ class ControllerNode(Node):
         arr.status = [DiagnosticStatus(level=DiagnosticStatus.OK if state == "done" else DiagnosticStatus.ERROR,
                                        name=self.get_name(), message=message,
                                        hardware_id="biped_walker", values=values)]
-        if not node_support.publish_or_report(self.diag_pub, arr, self.get_logger().error):
+        if not node_support.publish_or_report(self.diag_pub, arr, self.get_logger().error,
+                                              self.get_logger().warn):
             self.published[contract.DIAGNOSTICS] -= 1
 
     def flushed(self) -> bool:

@@ -160,8 +160,9 @@ def _recorder_timeouts(settings: RunSettings) -> dict[str, float]:
     """The recorder's bounds from the run's own settings (``--startup-timeout``,
     ``--command-timeout``), as ``biped-record`` takes them from its flags: a longer
     command_timeout must not leave the recorder ending a stalled walk after the default's."""
+    from biped_sim.ros.recorder_node import silence_timeout_for
     return dict(startup_timeout=settings.startup_timeout,
-                silence_timeout=2 * settings.command_timeout)
+                silence_timeout=silence_timeout_for(settings.command_timeout))
 
 
 def _overrides(values: dict[str, Any]):

@@ -113,7 +113,7 @@ def qos_dict(profile: QoSProfile) -> dict[str, Any]:
 
 
 #: wall seconds after which one publish counts as stalled and is logged (a publish takes
-#: microseconds; Fast DDS 2.14 blocks a send 10 s per attempt on the shared-memory port of a
+#: microseconds; Fast DDS 2.14 blocks a send 10 s or more on the shared-memory port of a
 #: reader that died holding the port's lock, README "Why a SIGKILLed reader can end the walk")
 SLOW_PUBLISH_S = 1.0
 
@@ -134,7 +134,7 @@ def publish_or_report(pub, msg, on_error: Callable[[str], None],
     if took > SLOW_PUBLISH_S and on_slow is not None:
         on_slow(f"publishing on {pub.topic_name} took {took:.1f} s: Fast DDS blocked in a send, "
                 "most likely to the shared-memory port of a reader that died (SIGKILL) holding "
-                "the port's lock, which costs every sender up to 10 s per attempt (README 'Why a "
+                "the port's lock, which costs every sender 10 s or more per attempt (README 'Why a "
                 "SIGKILLed reader can end the walk')")
     return True
 
@@ -161,12 +161,12 @@ class ParameterEcho:
     def all(self, values: dict[str, Any], on_error: Callable[[str], None]) -> None:
         ev, params = self._event(values, 0)
         ev.new_parameters = params
-        self.published += publish_or_report(self.pub, ev, on_error)
+        self.published += publish_or_report(self.pub, ev, on_error, self._node.get_logger().warn)
 
     def changed(self, values: dict[str, Any], stamp_ns: int, on_error: Callable[[str], None]) -> None:
         ev, params = self._event(values, stamp_ns)
         ev.changed_parameters = params
-        self.published += publish_or_report(self.pub, ev, on_error)
+        self.published += publish_or_report(self.pub, ev, on_error, self._node.get_logger().warn)
 
 
 def msg_class(type_name: str):
@@ -463,8 +463,8 @@ LOOP_STALL_S = 60.0
 #: wall seconds the ROS 2 teardown (nodes, context, DDS participant) may take before a
 #: console script gives up on it (:func:`teardown`); normally it takes well under 1 s
 TEARDOWN_GRACE_S = 10.0
-#: after a guard's deadline, faulthandler's C thread acts this much later: the guard's Python
-#: thread did not (the hung call holds the GIL)
+#: faulthandler's C thread acts this much after the latest moment a guard's Python thread
+#: would have (it did not: the hung call holds the GIL)
 BACKSTOP_S = 2.0
 #: a guard re-arms faulthandler's timer at most this often (each arming starts a thread)
 REARM_S = 1.0
@@ -479,10 +479,12 @@ class HangGuard:
     DDS that never returns costs ``seconds``, not forever. With ``exit_code`` None (a library
     call, e.g. inside pytest) it only writes, once, and the caller goes on waiting. Should that
     thread never get the GIL (the hung call holds it), faulthandler's own C thread dumps the
-    stacks :data:`BACKSTOP_S` later and exits 1 (with ``exit_code`` None: dumps only).
-    ``seconds`` defaults to :data:`LOOP_STALL_S`. ``keep_armed`` leaves the guard armed after
-    the block, for a process about to exit (:func:`teardown`: the interpreter's exit may hang
-    too).
+    stacks :data:`BACKSTOP_S` after the thread's latest moment and exits 1 (with ``exit_code``
+    None: dumps only). faulthandler's timer is one per process: a guard takes it over while it
+    is armed, and a guard only cancels a timer it armed itself. Without a real file behind
+    ``sys.__stderr__`` there is no C backstop. ``seconds`` defaults to :data:`LOOP_STALL_S`.
+    ``keep_armed`` leaves the guard armed after the block, for a process about to exit
+    (:func:`teardown`: the interpreter's exit may hang too).
     """
 
     def __init__(self, prog: str, what: str, seconds: Optional[float] = None,
@@ -492,7 +494,9 @@ class HangGuard:
         self.exit_code, self.keep_armed = exit_code, keep_armed
         self.hung_text = hung_text or (f"made no progress for {self.seconds:g} s (a call into "
                                        "ROS 2 / DDS that does not return)")
+        self._poll = min(1.0, self.seconds / 4)
         self._done = threading.Event()
+        self._reported = False
         self._last = self._armed = 0.0
 
     def __enter__(self) -> "HangGuard":
@@ -502,38 +506,69 @@ class HangGuard:
         return self
 
     def _arm(self) -> None:
-        faulthandler.dump_traceback_later(self.seconds + BACKSTOP_S,
-                                          exit=self.exit_code is not None)
+        global _backstop_owner
+        out = _stderr_file()
+        if out is None:
+            return
+        # the thread acts at most seconds + poll after the last beat, which is at most REARM_S
+        # after the last arming: the backstop comes BACKSTOP_S after that
+        faulthandler.dump_traceback_later(self.seconds + self._poll + REARM_S + BACKSTOP_S,
+                                          exit=self.exit_code is not None, file=out)
+        _backstop_owner = self
+
+    def _disarm(self) -> None:
+        global _backstop_owner
+        if _backstop_owner is self:
+            faulthandler.cancel_dump_traceback_later()
+            _backstop_owner = None
 
     def beat(self) -> None:
         """The loop came round."""
         now = time.monotonic()
         self._last = now
-        if now - self._armed > REARM_S:
+        if now - self._armed > REARM_S and not self._reported:
             self._armed = now
             self._arm()
 
     def _watch(self) -> None:
-        while not self._done.wait(min(1.0, self.seconds / 4)):
+        while not self._done.wait(self._poll):
             if time.monotonic() - self._last > self.seconds:
                 self._hung()
                 return
 
     def _hung(self) -> None:
+        self._reported = True
         exiting = ("" if self.exit_code is None
                    else f"exiting with the run's code {self.exit_code}; ")
         who = f"{self.prog}: " if self.prog else ""
         sys.stderr.write(f"{who}{self.what} {self.hung_text}; {exiting}stacks:\n")
-        faulthandler.dump_traceback(all_threads=True)
         sys.stderr.flush()
+        out = _stderr_file()
+        if out is not None:
+            faulthandler.dump_traceback(file=out, all_threads=True)
+            out.flush()
         if self.exit_code is not None:
             os._exit(self.exit_code)
-        faulthandler.cancel_dump_traceback_later()      # written once
+        self._disarm()                                  # written once
 
     def __exit__(self, *exc) -> None:
         if not self.keep_armed:
             self._done.set()
-            faulthandler.cancel_dump_traceback_later()
+            self._disarm()
+
+
+#: the guard whose faulthandler timer is armed (faulthandler has one per process)
+_backstop_owner: Optional[HangGuard] = None
+
+
+def _stderr_file():
+    """The process's real stderr for faulthandler (it needs a file descriptor), or None."""
+    out = sys.__stderr__
+    try:
+        out.fileno()
+        return out
+    except (AttributeError, OSError, ValueError):
+        return None
 
 
 def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[int] = None,
@@ -681,7 +716,6 @@ def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], pro
                 code = contract.signal_exit_code(stop.signal)
             else:
                 code = 0 if getattr(node, "succeeded", True) else 1
-            guard.exit_code = code
             spin_until(executor, node.flushed, None, timeout=node.flush_timeout,
                        tick=guard.beat)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -53,6 +53,12 @@ def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by dra
 #: wall seconds a message waits before it is written, so that the bag is in log-time order
 #: across topics (a message may become takeable a little after a later one on another topic)
 HOLDBACK_NS = 100_000_000
+def silence_timeout_for(command_timeout: float) -> float:
+    """The recorder's own bound on a silent simulator, mid-walk: twice the nodes'
+    command_timeout (the simulator ends a stall itself after one)."""
+    return 2 * float(command_timeout)
+
+
 #: wall seconds between two acknowledgements when nothing new was taken
 ACK_PERIOD_S = 0.5
 #: the topics the recorder acknowledges (the simulator's window, see ack_window)
@@ -77,7 +83,7 @@ class RecorderNode(Node):
     def __init__(self, path: str, *, context=None, parameters: Optional[dict[str, Any]] = None,
                  compression: str = "zstd", drain_timeout: float = 2.0,
                  startup_timeout: float = _DEFAULTS["startup_timeout"],
-                 silence_timeout: float = 2 * _DEFAULTS["command_timeout"],
+                 silence_timeout: float = silence_timeout_for(_DEFAULTS["command_timeout"]),
                  name: str = contract.RECORDER_NODE, parameter_overrides=None,
                  overwrite: bool = False):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
@@ -436,7 +442,7 @@ def main(args=None) -> int:
             node = RecorderNode(path, context=ctx, parameters=parameters, compression=opts.compression,
                                 overwrite=opts.overwrite,
                                 startup_timeout=opts.startup_timeout,
-                                silence_timeout=2 * opts.command_timeout)
+                                silence_timeout=silence_timeout_for(opts.command_timeout))
         except BagError as exc:
             sys.stderr.write(f"biped-record: error: {exc}\n")
             code = 2

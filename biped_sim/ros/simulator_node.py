@@ -82,6 +82,7 @@ class SimulatorNode(Node):
 
     def __init__(self, *, context=None, parameter_overrides=None, name: str = contract.SIMULATOR_NODE):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
+        self._warn = self.get_logger().warn     # a publish over SLOW_PUBLISH_S (hot path)
         values = node_support.declare_table(self, DECLARED_FIELDS)
         params = node_support.table_values({k: values[k] for k in contract.SIMULATOR_FIELDS})
         try:
@@ -169,8 +170,7 @@ class SimulatorNode(Node):
 
     # -- publishing --------------------------------------------------------------------
     def _pub(self, topic: str, msg) -> None:
-        if node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed,
-                                          self.get_logger().warn):
+        if node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn):
             self.published[topic] += 1
             if self.window is not None:
                 self.window.count(topic)

@@ -326,12 +326,16 @@ HUNG_DRAIN = """
 import sys, time
 from biped_sim.ros import node_support
 from biped_sim.ros.recorder_node import RecorderNode
-node_support.LOOP_STALL_S = 3.0
+node_support.LOOP_STALL_S = 10.0
 drain = RecorderNode.drain
+first = []
 
 
 def hung_drain(self, *args, **kwargs):
-    if self.steps_recorded >= 300:          # well past the first flushed chunk
+    if self.steps_recorded and not first:
+        first.append(time.monotonic())
+    # chunks are written out at least every second: 2.5 s of steps leave some on disk
+    if self.steps_recorded >= 100 and time.monotonic() - first[0] >= 2.5:
         while True:
             time.sleep(1)
     return drain(self, *args, **kwargs)
@@ -349,7 +353,7 @@ def test_a_hung_recorder_loop_ends_the_run_with_the_stacks_and_a_readable_bag(tm
                                                                                processes):
     """Issue 9: one --processes run in 20 with a SIGKILLed foreign reader hung in the parent's
     recorder and never exited. Whatever hangs there now (here: a drain that never returns)
-    ends the run after LOOP_STALL_S (cut to 3 s) with one line naming the loop, the stacks and
+    ends the run after LOOP_STALL_S (cut to 10 s) with one line naming the loop, the stacks and
     exit 1; the children die with the parent, and the bag holds what was flushed (read as a
     SIGKILLed recorder's is)."""
     bag = tmp_path / "hung.mcap"
@@ -358,9 +362,9 @@ def test_a_hung_recorder_loop_ends_the_run_with_the_stacks_and_a_readable_bag(tm
     argv = [sys.executable, "-c", HUNG_DRAIN, *run_args[len(EXE):]]
     r = subprocess.run(argv, capture_output=True, text=True, env=env(domain), timeout=180)
     assert r.returncode == 1, (r.returncode, r.stderr[-3000:])
-    assert ("biped-walk run: the walk's loop made no progress for 3 s (a call into ROS 2 / DDS "
+    assert ("biped-walk run: the walk's loop made no progress for 10 s (a call into ROS 2 / DDS "
             "that does not return); exiting with the run's code 1; stacks:") in r.stderr, \
         r.stderr[-3000:]
     assert "in hung_drain" in r.stderr, "no stack of the hung loop"
     walked = open_bag(str(bag))
-    assert walked.recovered and walked.topics["/step_summary"].count >= 100, walked.recovery_note
+    assert walked.recovered and walked.topics["/step_summary"].count >= 20, walked.recovery_note

@@ -13,6 +13,7 @@ in the parent's drain and never exited (issue 9). Those cases run with ``seconds
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -104,7 +105,7 @@ def test_a_library_teardown_that_hangs_prints_the_stacks_and_waits():
     assert done.returncode == 0, done.stderr
     assert "returned" in done.stdout
     assert done.stderr.count("the ROS 2 shutdown did not end within 0.5 s") == 1, done.stderr
-    assert done.stderr.startswith("the ROS 2 shutdown"), "no prog: no prefix"
+    assert re.search(r"(^|\n)the ROS 2 shutdown", done.stderr), "no prog: no prefix"
     assert "exiting" not in done.stderr
     assert "destroy_node" in done.stderr, done.stderr
 
@@ -141,15 +142,16 @@ def test_a_loop_that_stops_coming_round_ends_with_its_code_and_the_stacks():
 
 
 def test_a_loop_that_keeps_coming_round_is_left_alone():
-    """Beats every 10 ms for 2.5 s under a 1 s bound: no line, and the block's end disarms
-    faulthandler's timer too (the process then sleeps past the bound and exits 0)."""
+    """Beats every 10 ms for 6 s under a 1 s bound, longer than faulthandler's first arming
+    (1 + 0.25 + REARM_S + BACKSTOP_S = 4.25 s), so the beats must re-arm it: no line, and the
+    block's end disarms the timer too (the process then sleeps past it and exits 0)."""
     done = run_guarded("""
         with node_support.HangGuard("probe", "the probe loop", 1.0, exit_code=1) as g:
-            t_end = time.monotonic() + 2.5
+            t_end = time.monotonic() + 6.0
             while time.monotonic() < t_end:
                 g.beat()
                 time.sleep(0.01)
-        time.sleep(1.0 + node_support.BACKSTOP_S + 0.5)
+        time.sleep(1.25 + node_support.REARM_S + node_support.BACKSTOP_S + 0.5)
         print("done")
     """)
     assert done.returncode == 0, done.stderr
@@ -168,7 +170,7 @@ def test_a_loop_that_holds_the_gil_still_ends():
     """)
     assert done.returncode == 1, done.stderr
     assert "not reached" not in done.stdout
-    assert "Timeout" in done.stderr and "run_guarded" not in done.stderr, done.stderr
+    assert "Timeout" in done.stderr and "made no progress" not in done.stderr, done.stderr
 
 
 def test_a_library_guard_writes_once_and_waits():
@@ -202,13 +204,13 @@ class _Pub:
 
 def test_a_stalled_publish_is_logged_with_its_likely_cause(monkeypatch):
     from biped_sim.ros import node_support
-    monkeypatch.setattr(node_support, "SLOW_PUBLISH_S", 0.05)
+    monkeypatch.setattr(node_support, "SLOW_PUBLISH_S", 0.5)
     errors, slow = [], []
     assert node_support.publish_or_report(_Pub(), None, errors.append, slow.append)
     assert slow == [] and errors == []
-    assert node_support.publish_or_report(_Pub(delay=0.2), None, errors.append, slow.append)
+    assert node_support.publish_or_report(_Pub(delay=1.0), None, errors.append, slow.append)
     assert errors == [] and len(slow) == 1, slow
-    assert slow[0].startswith("publishing on /joint_states took 0.")
+    assert re.match(r"publishing on /joint_states took \d+\.\d s: Fast DDS blocked", slow[0]), slow
     assert "shared-memory port of a reader that died" in slow[0]
     assert not node_support.publish_or_report(_Pub(error="cannot publish data\nat rcl.c:1"),
                                               None, errors.append, slow.append)
