@@ -259,7 +259,7 @@ class ControllerNode(Node):
                                        name=self.get_name(), message=message,
                                        hardware_id="biped_walker", values=values)]
         if not node_support.publish_or_report(self.diag_pub, arr, self.get_logger().error,
-                                              self.get_logger().warn):
+                                              self._warn):
             self.published[contract.DIAGNOSTICS] -= 1
 
     def flushed(self) -> bool:

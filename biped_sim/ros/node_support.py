@@ -147,6 +147,7 @@ class ParameterEcho:
     def __init__(self, node):
         from rcl_interfaces.msg import ParameterEvent
         self._node = node
+        self._warn = node.get_logger().warn
         self._cls = ParameterEvent
         self.pub = node.create_publisher(ParameterEvent, contract.WALKER_PARAMETERS,
                                          qos(contract.WALKER_PARAMETERS), event_callbacks=NO_PUB_EVENTS)
@@ -161,12 +162,12 @@ class ParameterEcho:
     def all(self, values: dict[str, Any], on_error: Callable[[str], None]) -> None:
         ev, params = self._event(values, 0)
         ev.new_parameters = params
-        self.published += publish_or_report(self.pub, ev, on_error, self._node.get_logger().warn)
+        self.published += publish_or_report(self.pub, ev, on_error, self._warn)
 
     def changed(self, values: dict[str, Any], stamp_ns: int, on_error: Callable[[str], None]) -> None:
         ev, params = self._event(values, stamp_ns)
         ev.changed_parameters = params
-        self.published += publish_or_report(self.pub, ev, on_error, self._node.get_logger().warn)
+        self.published += publish_or_report(self.pub, ev, on_error, self._warn)
 
 
 def msg_class(type_name: str):

@@ -53,16 +53,16 @@ def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by dra
 #: wall seconds a message waits before it is written, so that the bag is in log-time order
 #: across topics (a message may become takeable a little after a later one on another topic)
 HOLDBACK_NS = 100_000_000
-def silence_timeout_for(command_timeout: float) -> float:
-    """The recorder's own bound on a silent simulator, mid-walk: twice the nodes'
-    command_timeout (the simulator ends a stall itself after one)."""
-    return 2 * float(command_timeout)
-
-
 #: wall seconds between two acknowledgements when nothing new was taken
 ACK_PERIOD_S = 0.5
 #: the topics the recorder acknowledges (the simulator's window, see ack_window)
 ACKED = tuple(t.name for t in contract.recorded_topics())
+
+
+def silence_timeout_for(command_timeout: float) -> float:
+    """The recorder's own bound on a silent simulator, mid-walk: twice the nodes'
+    command_timeout (the simulator ends a stall itself after one)."""
+    return 2 * float(command_timeout)
 
 
 class RecorderNode(Node):
@@ -87,6 +87,7 @@ class RecorderNode(Node):
                  name: str = contract.RECORDER_NODE, parameter_overrides=None,
                  overwrite: bool = False):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
+        self._warn = self.get_logger().warn     # every acknowledgement (hot path)
         self.writer = BagWriter(path, compression=compression, overwrite=overwrite,
                                 custom_data={"recorded_by": "biped_walker recorder_node"})
         self.path = path
@@ -189,8 +190,7 @@ class RecorderNode(Node):
 
     def _acknowledge(self, now: float, closed: bool = False) -> None:
         self._ack.data = [self.counts[t] for t in ACKED] + [int(closed), int(self.hearing)]
-        log = self.get_logger().warn
-        node_support.publish_or_report(self.ack_pub, self._ack, log, log)
+        node_support.publish_or_report(self.ack_pub, self._ack, self._warn, self._warn)
         self._last_ack = now
 
     def _take(self, topic: str, data, recv: int, src: int) -> None:
