@@ -480,10 +480,13 @@ class HangGuard:
     DDS that never returns costs ``seconds``, not forever. With ``exit_code`` None (a library
     call, e.g. inside pytest) it only writes, once, and the caller goes on waiting. Should that
     thread never get the GIL (the hung call holds it), faulthandler's own C thread dumps the
-    stacks :data:`BACKSTOP_S` after the thread's latest moment and exits 1 (with ``exit_code``
-    None: dumps only). faulthandler's timer is one per process: a guard takes it over while it
-    is armed, and a guard only cancels a timer it armed itself. Without a real file behind
-    ``sys.__stderr__`` there is no C backstop. ``seconds`` defaults to :data:`LOOP_STALL_S`.
+    stacks :data:`BACKSTOP_S` after the thread's latest moment and exits 1. faulthandler's
+    timer is one per process: a guard takes it over while it is armed, and a guard only
+    cancels a timer it armed itself. A library guard (``exit_code`` None) never touches it:
+    the timer belongs to the host (pytest's ``faulthandler_timeout`` uses it), and its C thread
+    reads the other threads' frames without the GIL, which a process that goes on running
+    must not risk. Without a real file behind ``sys.__stderr__`` there is no C backstop
+    either. ``seconds`` defaults to :data:`LOOP_STALL_S`.
     ``keep_armed`` leaves the guard armed after the block, for a process about to exit
     (:func:`teardown`: the interpreter's exit may hang too).
     """
@@ -509,12 +512,12 @@ class HangGuard:
     def _arm(self) -> None:
         global _backstop_owner
         out = _stderr_file()
-        if out is None:
+        if out is None or self.exit_code is None:
             return
         # the thread acts at most seconds + poll after the last beat, which is at most REARM_S
         # after the last arming: the backstop comes BACKSTOP_S after that
         faulthandler.dump_traceback_later(self.seconds + self._poll + REARM_S + BACKSTOP_S,
-                                          exit=self.exit_code is not None, file=out)
+                                          exit=True, file=out)
         _backstop_owner = self
 
     def _disarm(self) -> None:

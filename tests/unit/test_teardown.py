@@ -189,6 +189,26 @@ def test_a_library_guard_writes_once_and_waits():
     assert "exiting" not in done.stderr and "Timeout" not in done.stderr, done.stderr
 
 
+def test_a_library_guard_leaves_the_hosts_faulthandler_timer_alone():
+    """faulthandler has one timer per process. A library guard must neither take over nor
+    cancel the host's (pytest's faulthandler_timeout): here the host's 2 s timer, armed
+    before the guard, still ends the process after the guarded block (a CI run once died of
+    a segfault inside pytest with no dump; a library guard's timer is no longer a suspect)."""
+    done = run_guarded("""
+        import faulthandler
+        faulthandler.dump_traceback_later(2.0, exit=True)
+        with node_support.HangGuard("probe", "the probe loop", 0.5) as g:
+            for _ in range(30):
+                g.beat()
+                time.sleep(0.01)
+        time.sleep(10)
+        print("not reached")
+    """)
+    assert done.returncode == 1, done.stderr
+    assert "not reached" not in done.stdout
+    assert "Timeout (0:00:02)" in done.stderr, done.stderr
+
+
 # -- a publish that stalls is named; the recorder of `run` takes the run's own bounds ------------
 class _Pub:
     topic_name = "/joint_states"
