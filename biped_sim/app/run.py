@@ -100,7 +100,11 @@ def run(params: WalkerParams, settings: RunSettings, *, bag: Optional[str] = Non
     The walk's loop is bounded (:class:`~biped_sim.ros.node_support.HangGuard`): should it
     not come round for ``LOOP_STALL_S`` (a call into DDS that never returns), every thread's
     stack goes to stderr and, with ``hang_exit_code`` (the console script's), the process
-    ends with it; the bag then holds what was flushed, as after a SIGKILL."""
+    ends with it; the bag then holds what was flushed, as after a SIGKILL. With
+    ``hang_exit_code`` the ROS 2 teardown after the walk is bounded too
+    (:func:`~biped_sim.ros.node_support.teardown`): should it hang, the process ends with the
+    run's own code (:attr:`RunReport.exit_code`, final by then) and the stacks, without the
+    summary; as a library (None) a hang there only prints the stacks."""
     from biped_sim.ros import node_support
     if stop is None:
         stop = node_support.StopFlag().install()
@@ -248,7 +252,15 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
         for n in nodes:
             if getattr(n, "server", None) is not None:
                 n.stop()                                # the Foxglove server
-        node_support.teardown(ctx, [*nodes, recorder], ex)
+        node_support.teardown(ctx, [*nodes, recorder], ex, **_teardown_bound(guard, report))
+
+
+def _teardown_bound(guard, report: RunReport) -> dict[str, Any]:
+    """The teardown's bound: a console script's (its guard has an exit code) ends a hung
+    teardown with the run's own code; a library's only prints (``exit_code`` None)."""
+    if guard.exit_code is None:
+        return {}
+    return dict(exit_code=report.exit_code, prog=guard.prog)
 
 
 def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report,
@@ -305,7 +317,7 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
             recorder.close("the run ended before the simulator's final status")
             report.recorded = dict(recorder.counts)
             report.bag_note = report.bag_note or recorder.end_note
-        node_support.teardown(ctx, [recorder])
+        node_support.teardown(ctx, [recorder], **_teardown_bound(guard, report))
         os.unlink(params_file)
         if scratch is not None:
             os.unlink(scratch)

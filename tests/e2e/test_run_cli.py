@@ -305,6 +305,44 @@ def test_a_full_disk_ends_the_run_with_one_line_and_a_readable_bag(small_disk, p
     assert walked.recovered and walked.topics["/step_summary"].count > 0, walked.recovery_note
 
 
+HUNG_SHUTDOWN = """
+import sys, time
+from biped_sim.ros import node_support
+node_support.TEARDOWN_GRACE_S = 1.0
+
+
+def hung_shutdown(*args, **kwargs):
+    while True:
+        time.sleep(1)
+
+
+node_support.rclpy.try_shutdown = hung_shutdown
+sys.argv = ["biped-walk", *sys.argv[1:]]
+from biped_sim.app.cli.main import entry
+entry()
+"""
+
+
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+def test_a_hung_shutdown_after_the_walk_ends_with_the_runs_code(tmp_path, processes):
+    """``biped-walk run``'s own ROS 2 teardown, after a walk that ended ``done``, made to hang
+    (rclpy's shutdown never returns): the process prints the stacks and exits with the run's
+    code, 0, after TEARDOWN_GRACE_S (cut to 1 s), and the bag, closed before, is complete.
+    It used to print the stacks and wait for ever. Domains 161 and 162."""
+    bag = tmp_path / "walk.mcap"
+    domain = 161 + processes
+    run_args = run_argv(domain, "--steps", "20", "--law", "exact", "--bag", str(bag),
+                        *(["--processes"] * processes))
+    argv = [sys.executable, "-c", HUNG_SHUTDOWN, *run_args[len(EXE):]]
+    r = subprocess.run(argv, capture_output=True, text=True, env=env(domain), timeout=180)
+    assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
+    assert ("biped-walk run: the ROS 2 shutdown did not end within 1 s (a DDS thread hangs); "
+            "exiting with the run's code 0; stacks:") in r.stderr, r.stderr[-3000:]
+    assert "in hung_shutdown" in r.stderr, "no stack of the hung teardown"
+    assert r.stdout == "", "the summary comes after the teardown"
+    assert_complete_bag(str(bag), 20)
+
+
 def test_many_samples_per_step_do_not_deadlock_the_lockstep(tmp_path):
     """Issue 10: above about 5,000 samples per step (``--publish-rate 4000``, ``--gravity
     1e-3``) the walk ended with a false "the controller died", at 10 kHz in an RCLError.
