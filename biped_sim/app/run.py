@@ -257,10 +257,11 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
 
 def _teardown_bound(guard, report: RunReport) -> dict[str, Any]:
     """The teardown's bound: a console script's (its guard has an exit code) ends a hung
-    teardown with the run's own code; a library's only prints (``exit_code`` None)."""
+    teardown with the run's own code; a library's only prints (``exit_code`` None). Disarmed
+    after the teardown either way: the caller goes on (the summary; ``main`` as a library)."""
     if guard.exit_code is None:
         return {}
-    return dict(exit_code=report.exit_code, prog=guard.prog)
+    return dict(exit_code=report.exit_code, prog=guard.prog, keep_armed=False)
 
 
 def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report,

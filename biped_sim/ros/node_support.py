@@ -576,7 +576,7 @@ def _stderr_file():
 
 
 def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[int] = None,
-             prog: str = "") -> None:
+             prog: str = "", keep_armed: Optional[bool] = None) -> None:
     """Destroy ``nodes``, ``executor`` and ``ctx`` (its DDS participant), bounded in time.
 
     The participant is destroyed here, not at interpreter exit, so peers hear it leave at
@@ -584,9 +584,12 @@ def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[
     teardown (or the interpreter's exit after it) hang for :data:`TEARDOWN_GRACE_S` (a DDS
     thread that never joins), the process prints every thread's stack and ends with that
     code: the run's outcome, already final, is kept and nothing waits forever. In a library
-    call (``exit_code`` None) a hang only prints the stacks (:class:`HangGuard`)."""
+    call (``exit_code`` None) a hang only prints the stacks (:class:`HangGuard`). The bound
+    stays armed after the teardown, over the interpreter's exit, when ``keep_armed`` (default:
+    with an ``exit_code``); a caller that goes on after it (``biped-walk run`` prints its
+    summary, and its ``main`` may be called as a library) passes False."""
     with HangGuard(prog, "the ROS 2 shutdown", TEARDOWN_GRACE_S, exit_code,
-                   keep_armed=exit_code is not None,
+                   keep_armed=exit_code is not None if keep_armed is None else keep_armed,
                    hung_text=f"did not end within {TEARDOWN_GRACE_S:g} s (a DDS thread hangs)"):
         for node in nodes:
             if node is not None:

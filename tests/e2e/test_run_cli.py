@@ -11,6 +11,7 @@ import json
 import sys
 import signal
 import subprocess
+import textwrap
 import time
 
 import numpy as np
@@ -341,6 +342,27 @@ def test_a_hung_shutdown_after_the_walk_ends_with_the_runs_code(tmp_path, proces
     assert "in hung_shutdown" in r.stderr, "no stack of the hung teardown"
     assert r.stdout == "", "the summary comes after the teardown"
     assert_complete_bag(str(bag), 20)
+
+
+def test_runs_main_as_a_library_outlives_its_teardown_bound():
+    """``biped-walk run``'s ``main`` called in a process that goes on (a test, a notebook):
+    the teardown's bound (TEARDOWN_GRACE_S, cut to 0.5 s) is disarmed once the teardown
+    returns, so it never ends the caller's process later. Domain 163."""
+    code = textwrap.dedent("""
+        import sys, time
+        from biped_sim.ros import node_support
+        node_support.TEARDOWN_GRACE_S = 0.5
+        from biped_sim.app.cli.main import main
+        code = main(sys.argv[1:])
+        time.sleep(2.0)
+        print("alive", code)
+    """)
+    run_args = run_argv(163, "--steps", "3", "--law", "exact")
+    r = subprocess.run([sys.executable, "-c", code, *run_args[len(EXE):]], capture_output=True,
+                       text=True, env=env(163), timeout=180)
+    assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
+    assert r.stdout.strip().endswith("alive 0"), r.stdout[-2000:]
+    assert "did not end" not in r.stderr, r.stderr[-3000:]
 
 
 def test_many_samples_per_step_do_not_deadlock_the_lockstep(tmp_path):
