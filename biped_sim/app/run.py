@@ -257,11 +257,17 @@ def _run_in_process(params, settings, bag, domain_id, bar, compression, stop, re
 
 def _teardown_bound(guard, report: RunReport) -> dict[str, Any]:
     """The teardown's bound: a console script's (its guard has an exit code) ends a hung
-    teardown with the run's own code; a library's only prints (``exit_code`` None). Disarmed
-    after the teardown either way: the caller goes on (the summary; ``main`` as a library)."""
+    teardown with the run's own code, or with the code and the line of the error in flight
+    (2 for a bad input, as ``biped-walk run`` gives it); a library's only prints. Disarmed
+    after the teardown: the console script still prints its summary."""
     if guard.exit_code is None:
         return {}
-    return dict(exit_code=report.exit_code, prog=guard.prog, keep_armed=False)
+    exc = sys.exc_info()[1]
+    if exc is None:
+        return dict(exit_code=report.exit_code, prog=guard.prog, keep_armed=False)
+    code = 2 if isinstance(exc, (RunError, ValueError)) else 1
+    return dict(exit_code=code, prog=guard.prog, keep_armed=False,
+                after=str(exc) or type(exc).__name__)
 
 
 def _run_processes(params, settings, bag, domain_id, bar, compression, stop, report,
@@ -318,11 +324,11 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
             recorder.close("the run ended before the simulator's final status")
             report.recorded = dict(recorder.counts)
             report.bag_note = report.bag_note or recorder.end_note
-        node_support.teardown(ctx, [recorder], **_teardown_bound(guard, report))
-        os.unlink(params_file)
+        os.unlink(params_file)                  # before a teardown that could hang
         if scratch is not None:
             os.unlink(scratch)
             report.bag_note = None
+        node_support.teardown(ctx, [recorder], **_teardown_bound(guard, report))
 
 
 _TEMP_PREFIX = "biped_run_"

@@ -500,6 +500,7 @@ class HangGuard:
                                        "ROS 2 / DDS that does not return)")
         self._poll = min(1.0, self.seconds / 4)
         self._done = threading.Event()
+        self._lock = threading.Lock()             # the block's end against the report
         self._reported = False
         self._last = self._armed = 0.0
 
@@ -537,7 +538,9 @@ class HangGuard:
     def _watch(self) -> None:
         while not self._done.wait(self._poll):
             if time.monotonic() - self._last > self.seconds:
-                self._hung()
+                with self._lock:
+                    if not self._done.is_set():     # the block may have ended meanwhile
+                        self._hung()
                 return
 
     def _hung(self) -> None:
@@ -557,7 +560,8 @@ class HangGuard:
 
     def __exit__(self, *exc) -> None:
         if not self.keep_armed:
-            self._done.set()
+            with self._lock:
+                self._done.set()
             self._disarm()
 
 
@@ -576,7 +580,7 @@ def _stderr_file():
 
 
 def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[int] = None,
-             prog: str = "", keep_armed: Optional[bool] = None) -> None:
+             prog: str = "", keep_armed: Optional[bool] = None, after: str = "") -> None:
     """Destroy ``nodes``, ``executor`` and ``ctx`` (its DDS participant), bounded in time.
 
     The participant is destroyed here, not at interpreter exit, so peers hear it leave at
@@ -587,10 +591,12 @@ def teardown(ctx, nodes: Iterable[Any] = (), executor=None, exit_code: Optional[
     call (``exit_code`` None) a hang only prints the stacks (:class:`HangGuard`). The bound
     stays armed after the teardown, over the interpreter's exit, when ``keep_armed`` (default:
     with an ``exit_code``); a caller that goes on after it (``biped-walk run`` prints its
-    summary, and its ``main`` may be called as a library) passes False."""
+    summary) passes False. ``after`` names what went before (an error the caller is about to
+    report), for the line of a hung teardown: the process's exit would lose it."""
     with HangGuard(prog, "the ROS 2 shutdown", TEARDOWN_GRACE_S, exit_code,
                    keep_armed=exit_code is not None if keep_armed is None else keep_armed,
-                   hung_text=f"did not end within {TEARDOWN_GRACE_S:g} s (a DDS thread hangs)"):
+                   hung_text=f"did not end within {TEARDOWN_GRACE_S:g} s (a DDS thread hangs)"
+                   + (f", after: {after}" if after else "")):
         for node in nodes:
             if node is not None:
                 node.destroy_node()

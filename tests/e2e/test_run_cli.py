@@ -306,6 +306,20 @@ def test_a_full_disk_ends_the_run_with_one_line_and_a_readable_bag(small_disk, p
     assert walked.recovered and walked.topics["/step_summary"].count > 0, walked.recovery_note
 
 
+#: the tail of a ``python -c`` program: ``biped-walk`` (its console entry) with what a patch
+#: above it changed
+ENTRY = """
+sys.argv = ["biped-walk", *sys.argv[1:]]
+from biped_sim.app.cli.main import entry
+entry()
+"""
+
+
+def patched_cli(patch: str, run_args: list[str]) -> list[str]:
+    """argv of ``biped-walk`` run as its console script, after ``patch``."""
+    return [sys.executable, "-c", patch + ENTRY, *run_args[len(EXE):]]
+
+
 HUNG_SHUTDOWN = """
 import sys, time
 from biped_sim.ros import node_support
@@ -318,51 +332,59 @@ def hung_shutdown(*args, **kwargs):
 
 
 node_support.rclpy.try_shutdown = hung_shutdown
-sys.argv = ["biped-walk", *sys.argv[1:]]
-from biped_sim.app.cli.main import entry
-entry()
 """
 
 
-@pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
+@pytest.mark.parametrize("processes", [False, True], ids=["one-process-fell", "processes-done"])
 def test_a_hung_shutdown_after_the_walk_ends_with_the_runs_code(tmp_path, processes):
-    """``biped-walk run``'s own ROS 2 teardown, after a walk that ended ``done``, made to hang
-    (rclpy's shutdown never returns): the process prints the stacks and exits with the run's
-    code, 0, after TEARDOWN_GRACE_S (cut to 1 s), and the bag, closed before, is complete.
-    It used to print the stacks and wait for ever. Domains 161 and 162."""
+    """``biped-walk run``'s own ROS 2 teardown, after the walk, made to hang (rclpy's shutdown
+    never returns): the process prints the stacks and exits with the run's own code after
+    TEARDOWN_GRACE_S (cut to 1 s): 3 for a walk that fell (the paper's law at a = 120, one
+    process), 0 for one that walked (--processes); the bag, closed before, is whole. It used
+    to print the stacks and wait for ever. Domains 161 and 162."""
     bag = tmp_path / "walk.mcap"
     domain = 161 + processes
-    run_args = run_argv(domain, "--steps", "20", "--law", "exact", "--bag", str(bag),
+    walk = ["--law", "exact"] if processes else ["--a", "120"]
+    run_args = run_argv(domain, "--steps", "20", *walk, "--bag", str(bag),
                         *(["--processes"] * processes))
-    argv = [sys.executable, "-c", HUNG_SHUTDOWN, *run_args[len(EXE):]]
-    r = subprocess.run(argv, capture_output=True, text=True, env=env(domain), timeout=180)
-    assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
+    r = subprocess.run(patched_cli(HUNG_SHUTDOWN, run_args), capture_output=True, text=True,
+                       env=env(domain), timeout=180)
+    code = 0 if processes else 3
+    assert r.returncode == code, (r.returncode, r.stderr[-3000:])
     assert ("biped-walk run: the ROS 2 shutdown did not end within 1 s (a DDS thread hangs); "
-            "exiting with the run's code 0; stacks:") in r.stderr, r.stderr[-3000:]
+            f"exiting with the run's code {code}; stacks:") in r.stderr, r.stderr[-3000:]
     assert "in hung_shutdown" in r.stderr, "no stack of the hung teardown"
     assert r.stdout == "", "the summary comes after the teardown"
-    assert_complete_bag(str(bag), 20)
+    if processes:
+        assert_complete_bag(str(bag), 20)
+    else:
+        walked = open_bag(str(bag))
+        assert not walked.recovered and walked.metadata["biped_walker/run"]["state"] == "fell", \
+            walked.metadata
 
 
-def test_runs_main_as_a_library_outlives_its_teardown_bound():
-    """``biped-walk run``'s ``main`` called in a process that goes on (a test, a notebook):
-    the teardown's bound (TEARDOWN_GRACE_S, cut to 0.5 s) is disarmed once the teardown
-    returns, so it never ends the caller's process later. Domain 163."""
+def test_runs_main_as_a_library_never_touches_the_callers_process():
+    """``biped-walk run``'s ``main`` called as a library, in a process that goes on (a test, a
+    notebook): none of the walk's guards arms faulthandler's timer (the host's), and each has
+    ended its thread once ``main`` returns, so nothing can end the caller later. Domain 163."""
     code = textwrap.dedent("""
-        import sys, time
-        from biped_sim.ros import node_support
-        node_support.TEARDOWN_GRACE_S = 0.5
+        import faulthandler, sys, threading, time
+        calls = []
+        faulthandler.dump_traceback_later = lambda *a, **k: calls.append("arm")
+        faulthandler.cancel_dump_traceback_later = lambda: calls.append("cancel")
         from biped_sim.app.cli.main import main
         code = main(sys.argv[1:])
-        time.sleep(2.0)
-        print("alive", code)
+        t_end = time.monotonic() + 30.0
+        while any(t.name == "hang guard" for t in threading.enumerate()):
+            assert time.monotonic() < t_end, "a guard's thread outlived main"
+            time.sleep(0.05)
+        print("alive", code, calls)
     """)
     run_args = run_argv(163, "--steps", "3", "--law", "exact")
     r = subprocess.run([sys.executable, "-c", code, *run_args[len(EXE):]], capture_output=True,
                        text=True, env=env(163), timeout=180)
     assert r.returncode == 0, (r.returncode, r.stderr[-3000:])
-    assert r.stdout.strip().endswith("alive 0"), r.stdout[-2000:]
-    assert "did not end" not in r.stderr, r.stderr[-3000:]
+    assert r.stdout.strip().endswith("alive 0 []"), r.stdout[-2000:]
 
 
 def test_many_samples_per_step_do_not_deadlock_the_lockstep(tmp_path):
@@ -402,9 +424,6 @@ def hung_drain(self, *args, **kwargs):
 
 
 RecorderNode.drain = hung_drain
-sys.argv = ["biped-walk", *sys.argv[1:]]
-from biped_sim.app.cli.main import entry
-entry()
 """
 
 
@@ -419,8 +438,8 @@ def test_a_hung_recorder_loop_ends_the_run_with_the_stacks_and_a_readable_bag(tm
     bag = tmp_path / "hung.mcap"
     domain = 158 + processes
     run_args = run_argv(domain, *LONG, "--bag", str(bag), *(["--processes"] * processes))
-    argv = [sys.executable, "-c", HUNG_DRAIN, *run_args[len(EXE):]]
-    r = subprocess.run(argv, capture_output=True, text=True, env=env(domain), timeout=180)
+    r = subprocess.run(patched_cli(HUNG_DRAIN, run_args), capture_output=True, text=True,
+                       env=env(domain), timeout=180)
     assert r.returncode == 1, (r.returncode, r.stderr[-3000:])
     assert ("biped-walk run: the walk's loop made no progress for 10 s (a call into ROS 2 / DDS "
             "that does not return); exiting with the run's code 1; stacks:") in r.stderr, \

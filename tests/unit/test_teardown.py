@@ -244,3 +244,27 @@ def test_runs_recorder_takes_the_runs_command_and_startup_timeouts():
     from biped_sim.model.params import RunSettings
     got = _recorder_timeouts(RunSettings(command_timeout=45.0, startup_timeout=7.0))
     assert got == {"startup_timeout": 7.0, "silence_timeout": 90.0}
+
+
+def test_runs_teardown_bound_keeps_the_runs_code_or_the_error_in_flight():
+    """``run``'s bound on its own teardown: the console script's ends a hung teardown with
+    the report's code (3: the walk fell), or, with an error on its way to the user, with that
+    error's code (2 for a bad input, as ``biped-walk run`` exits) and its line; disarmed after
+    the teardown either way (the summary follows). A library's guard gives no bound at all."""
+    from biped_sim.app.run import RunError, RunReport, _teardown_bound
+    from biped_sim.ros.node_support import HangGuard
+    console = HangGuard("biped-walk run", "the walk's loop", exit_code=1)
+    fell = RunReport(state="fell")
+    assert _teardown_bound(console, fell) == dict(exit_code=3, prog="biped-walk run",
+                                                  keep_armed=False)
+    try:
+        raise RunError("bag /x: exists (--overwrite replaces it)")
+    except RunError:
+        bound = _teardown_bound(console, fell)
+    assert bound == dict(exit_code=2, prog="biped-walk run", keep_armed=False,
+                         after="bag /x: exists (--overwrite replaces it)"), bound
+    try:
+        raise KeyError("boom")
+    except KeyError:
+        assert _teardown_bound(console, fell)["exit_code"] == 1
+    assert _teardown_bound(HangGuard("biped-walk run", "the walk's loop"), fell) == {}

@@ -40,13 +40,16 @@ def build_parser() -> argparse.ArgumentParser:
 NUMERIC_FAILURES = (ZeroDivisionError, OverflowError, FloatingPointError)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Optional[Sequence[str]] = None, console: bool = False) -> int:
     """Parse ``argv`` (default ``sys.argv[1:]``) and run the command; its exit code. Inputs
     whose numbers degenerate (a step that cannot be walked, a division by zero, an overflow)
-    get one line and exit 2, never a traceback."""
+    get one line and exit 2, never a traceback. ``console`` (the console script, :func:`entry`):
+    the process is the command's own, so a hung ROS 2 call may end it (``run``'s loop guard);
+    called as a library (False) nothing ends the caller's process."""
     from biped_sim.model.hybrid import StepInfeasible
     setup_environment()
     args = build_parser().parse_args(argv)
+    args.console = console
     try:
         return {command.NAME: command for command in COMMANDS}[args.command].main(args)
     except NUMERIC_FAILURES + (StepInfeasible,) as exc:
@@ -67,7 +70,7 @@ def entry() -> None:
     command quietly with 141, as a Unix tool killed by SIGPIPE: no traceback."""
     try:
         try:
-            code = main()
+            code = main(console=True)
         except SystemExit as exc:            # argparse: --help, a usage error
             code = exc.code
         sys.stdout.flush()

@@ -60,7 +60,8 @@ def main(args: argparse.Namespace) -> int:
         foxglove = parse_endpoint(args.foxglove) if args.foxglove is not None else None
         report = run(params, settings, bag=args.bag, processes=args.processes, domain_id=domain,
                      progress=args.progress, compression=args.compression,
-                     overwrite=args.overwrite, foxglove=foxglove, hang_exit_code=1)
+                     overwrite=args.overwrite, foxglove=foxglove,
+                     hang_exit_code=1 if getattr(args, "console", False) else None)
     except (RunError, ValueError) as exc:
         return usage_error(exc, "biped-walk run")
     if args.json:
