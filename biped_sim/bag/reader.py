@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import struct
+import threading
 import zlib
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator, Optional, Union
@@ -90,18 +91,23 @@ def _parse_schema(buf, pos: int) -> tuple[int, str, str]:
     return sid, name, enc
 
 
-_ZSTD = None
+#: one zstd decompressor per thread, reused across chunks. A ZstdDecompressor is not
+#: thread-safe (python-zstandard releases the GIL while it decompresses): one shared by the
+#: threads of a process that read bags at once (tests/e2e/test_foreign_readers.py reads four)
+#: corrupted the heap and killed the process with SIGSEGV, twice in CI-sized suites
+#: (tests/unit/test_bag.py::test_threads_read_zstd_chunks_at_once reproduces it).
+_ZSTD = threading.local()
 
 
 def _decompress(compression: str, data, size: int) -> bytes:
-    global _ZSTD
     if compression == "":
         return data
     if compression == "zstd":
-        if _ZSTD is None:
+        dctx = getattr(_ZSTD, "dctx", None)
+        if dctx is None:
             import zstandard
-            _ZSTD = zstandard.ZstdDecompressor()
-        return _ZSTD.decompress(data, max_output_size=size)
+            dctx = _ZSTD.dctx = zstandard.ZstdDecompressor()
+        return dctx.decompress(data, max_output_size=size)
     if compression == "lz4":
         import lz4.frame
         return lz4.frame.decompress(data)

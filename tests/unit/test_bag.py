@@ -1447,3 +1447,37 @@ def test_a_full_disk_is_one_bag_error_and_the_written_chunks_stay_readable(tmp_p
     bag = open_bag(path)
     assert bag.recovered and 0 < bag.message_count <= failed_at, (bag.message_count, failed_at)
     assert len(list(iter_messages(bag))) == bag.message_count
+
+
+def test_threads_read_zstd_chunks_at_once():
+    """Four threads of one process decompress zstd chunks through the reader at once (as
+    tests/e2e/test_foreign_readers.py reads four bags): every chunk comes out whole. With one
+    ZstdDecompressor shared by all threads (not thread-safe: it decompresses without the GIL)
+    this child aborted or got corrupt bytes in 3 runs of 3, and the suite's own process died
+    of SIGSEGV twice. In a child process, so that a crash cannot take the suite with it."""
+    code = textwrap.dedent(f"""
+        import os, sys, threading
+        sys.path.insert(0, {ROOT!r})
+        import zstandard
+        from biped_sim.bag import reader
+        raw = [os.urandom(64) * 4000 + bytes(range(256)) * 400 for _ in range(4)]
+        blobs = [(zstandard.ZstdCompressor(level=3).compress(r), r) for r in raw]
+        bad = []
+        def work(i):
+            for n in range(300):
+                packed, whole = blobs[(i + n) % len(blobs)]
+                try:
+                    if reader._decompress("zstd", packed, len(whole)) != whole:
+                        bad.append("wrong bytes")
+                except Exception as exc:
+                    bad.append(repr(exc))
+        threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        print(len(bad), bad[:2])
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+    assert r.stdout.startswith("0 []"), r.stdout

@@ -192,8 +192,7 @@ def test_a_library_guard_writes_once_and_waits():
 def test_a_library_guard_leaves_the_hosts_faulthandler_timer_alone():
     """faulthandler has one timer per process. A library guard must neither take over nor
     cancel the host's (pytest's faulthandler_timeout): here the host's 2 s timer, armed
-    before the guard, still ends the process after the guarded block (a CI run once died of
-    a segfault inside pytest with no dump; a library guard's timer is no longer a suspect)."""
+    before the guard, still ends the process after the guarded block."""
     done = run_guarded("""
         import faulthandler
         faulthandler.dump_traceback_later(2.0, exit=True)
