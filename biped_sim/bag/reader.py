@@ -94,7 +94,8 @@ def _parse_schema(buf, pos: int) -> tuple[int, str, str]:
 #: one zstd decompressor per thread, reused across chunks. A ZstdDecompressor is not
 #: thread-safe (python-zstandard releases the GIL while it decompresses): one shared by the
 #: threads of a process that read bags at once (tests/e2e/test_foreign_readers.py reads four)
-#: corrupted the heap and killed the process with SIGSEGV, twice in CI-sized suites
+#: corrupted the heap and killed the test suite's process with SIGSEGV (a core file showed
+#: two threads in it; a CI run that died so a few tests after them most likely too)
 #: (tests/unit/test_bag.py::test_threads_read_zstd_chunks_at_once reproduces it).
 _ZSTD = threading.local()
 

@@ -1454,7 +1454,7 @@ def test_threads_read_zstd_chunks_at_once():
     tests/e2e/test_foreign_readers.py reads four bags): every chunk comes out whole. With one
     ZstdDecompressor shared by all threads (not thread-safe: it decompresses without the GIL)
     this child aborted or got corrupt bytes in 3 runs of 3, and the suite's own process died
-    of SIGSEGV twice. In a child process, so that a crash cannot take the suite with it."""
+    of SIGSEGV. In a child process, so that a crash cannot take the suite with it."""
     code = textwrap.dedent(f"""
         import os, sys, threading
         sys.path.insert(0, {ROOT!r})
