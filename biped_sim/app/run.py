@@ -30,6 +30,10 @@ class RunError(Exception):
     """A bad run input (params file, bag path, domain id): one line for the user."""
 
 
+#: what ``biped-walk run`` reports as a bad input: one line and exit code 2 (``usage_error``)
+INPUT_ERRORS = (RunError, ValueError)
+
+
 @dataclass
 class RunReport:
     state: str = "not started"           # done, fell, timeout, stopped, error
@@ -265,7 +269,7 @@ def _teardown_bound(guard, report: RunReport) -> dict[str, Any]:
     exc = sys.exc_info()[1]
     if exc is None:
         return dict(exit_code=report.exit_code, prog=guard.prog, keep_armed=False)
-    code = 2 if isinstance(exc, (RunError, ValueError)) else 1
+    code = 2 if isinstance(exc, INPUT_ERRORS) else 1
     return dict(exit_code=code, prog=guard.prog, keep_armed=False,
                 after=str(exc) or type(exc).__name__)
 

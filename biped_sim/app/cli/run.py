@@ -8,7 +8,7 @@ from typing import Any
 from biped_sim.app.cli.common import (add_command, add_param_flags, domain_id_type, table_args,
                                       usage_error)
 from biped_sim.app.cliutil import domain_from_env, json_text, parse_endpoint
-from biped_sim.app.run import RunError, format_report, run
+from biped_sim.app.run import INPUT_ERRORS, format_report, run
 from biped_sim.bag import contract
 from biped_sim.model.params import RunSettings
 from biped_sim.model.params_file import read_params_file, split_values
@@ -62,7 +62,7 @@ def main(args: argparse.Namespace) -> int:
                      progress=args.progress, compression=args.compression,
                      overwrite=args.overwrite, foxglove=foxglove,
                      hang_exit_code=1 if getattr(args, "console", False) else None)
-    except (RunError, ValueError) as exc:
+    except INPUT_ERRORS as exc:
         return usage_error(exc, "biped-walk run")
     if args.json:
         print(json_text(report.to_json(), indent=2))
