@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import stat
+import struct
 import threading
 import time
 from pathlib import Path
@@ -66,6 +67,62 @@ class _WriteThrough:
 
     def seekable(self) -> bool:
         return False
+
+
+class _MessageAppender:
+    """``mcap.writer.Writer.add_message`` of mcap 1.6.0 with one ``struct.pack`` per message.
+
+    Why hand code: the library's call builds a ``Message`` dataclass and writes its six
+    fields through six buffer calls; this appends the same bytes, updates the same
+    statistics, chunk times and message index, and ends a chunk at the same size. Measured
+    side by side (``scripts/bench_bag_write.py``): about 2 us a message against 5 us, for the
+    130-145 messages of every step a recorder writes. It reads the writer's private state, so it is used only with the mcap version it
+    was written from (:data:`FOR_MCAP`); with any other the library's ``add_message`` runs.
+    ``tests/unit/test_bag.py::test_the_message_appender_writes_what_mcap_writes`` checks
+    that both write byte-identical bags.
+    """
+
+    FOR_MCAP = "1.6.0"
+    #: MCAP Message record: opcode 0x05, record length, channel id, sequence, log time,
+    #: publish time (mcap.records.Message.write), then the data
+    _HEAD = struct.Struct("<BQHIQQ")
+    _OPCODE, _FIXED = 0x05, 22
+
+    def __init__(self, writer):
+        from mcap.records import MessageIndex
+        self._index_cls = MessageIndex
+        self._stats = writer._Writer__statistics
+        self._chunk = writer._Writer__chunk_builder
+        self._maybe_finalize = writer._Writer__maybe_finalize_chunk
+
+    @classmethod
+    def for_writer(cls, writer, version: str) -> Optional["_MessageAppender"]:
+        return cls(writer) if version == cls.FOR_MCAP and writer._Writer__chunk_builder else None
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+            sequence: int) -> None:
+        st, cb = self._stats, self._chunk
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        index = cb.message_indices.get(channel_id)
+        if not index:
+            index = cb.message_indices[channel_id] = self._index_cls(channel_id=channel_id,
+                                                                     records=[])
+        buf = cb.record_writer._buffer          # RecordBuilder.end() replaces it per chunk
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(self._HEAD.pack(self._OPCODE, self._FIXED + len(data), channel_id, sequence,
+                                  log_time, publish_time))
+        buf.write(data)
+        self._maybe_finalize()
 
 
 class BagWriter:
@@ -146,6 +203,7 @@ class BagWriter:
         except Exception as exc:
             os.close(self._fd)
             raise BagError(f"{self.path}: cannot start the MCAP writer ({exc})") from None
+        self._append = _MessageAppender.for_writer(self._writer, mcap_version)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._topic_of: dict[int, str] = {}
@@ -205,9 +263,13 @@ class BagWriter:
             self._check_open()
             self._seq[channel_id] += 1
             before = self._stream.tell()
-            self._writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=data,
-                                     publish_time=publish_time_ns,
-                                     sequence=self._seq[channel_id])
+            if self._append is not None:
+                self._append.add(channel_id, log_time_ns, data, publish_time_ns,
+                                 self._seq[channel_id])
+            else:
+                self._writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=data,
+                                         publish_time=publish_time_ns,
+                                         sequence=self._seq[channel_id])
             self._counts[topic] += 1
             if self._start is None or log_time_ns < self._start:
                 self._start = log_time_ns

@@ -225,7 +225,7 @@ class RecorderNode(Node):
                 self.peer_finals[st.name] = vals
 
     def _write_held(self, until_ns: Optional[int]) -> None:
-        held = self._held
+        held, due = self._held, []
         while held and (until_ns is None or held[0][0] <= until_ns):
             recv, _, src, topic, data = heapq.heappop(held)
             if recv < self._last_written:
@@ -234,8 +234,16 @@ class RecorderNode(Node):
                 self.out_of_order += 1
                 recv = self._last_written
             self._last_written = recv
-            if self.write_error is None:
-                self._io(lambda: self.writer.write(self._channel(topic), data, recv, src))
+            due.append((topic, data, recv, src))
+        if due and self.write_error is None:
+            self._io(self._write_all, due)
+
+    def _write_all(self, due: list) -> None:
+        """Write ``(topic, data, log ns, publish ns)`` in order (one :meth:`_io`: a failure
+        stops the batch and the recording)."""
+        write, channel = self.writer.write, self._channel
+        for topic, data, recv, src in due:
+            write(channel(topic), data, recv, src)
 
     def _io(self, write, *args) -> None:
         """One write to the bag; a failure (BagError: ENOSPC, EIO, ...) ends the recording

@@ -1481,3 +1481,45 @@ def test_threads_read_zstd_chunks_at_once():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
     assert r.stdout.startswith("0 []"), r.stdout
+
+
+def _bag_written(path, appender: bool, compression: str, clock) -> bytes:
+    """One bag of 3 channels, log times out of order, empty to 3 kB messages, chunks of
+    about 4 kB (many chunk ends), a chunk aged out half-way: with the writer's fast message
+    appender or with mcap's own ``Writer.add_message``."""
+    import random
+    rng = random.Random(7)
+    w = BagWriter(path, chunk_size=4096, compression=compression, clock=clock)
+    if not appender:
+        w._append = None
+    cids = [w.add_topic(t, "rosgraph_msgs/msg/Clock", offered_qos_profiles="", type_hash="")
+            for t in ("/a", "/b", "/c")]
+    for i in range(3000):
+        if i == 1500:
+            clock.t += 2.0                  # the open chunk ages out on this write
+        size = rng.choice((0, 1, 13, 120, 3000))
+        # log times step back, repeat and step on by one (each comparison of the times)
+        w.write(rng.choice(cids), rng.randbytes(size), 10_000 + i + rng.choice((-3, -1, 0, 1, 2)),
+                rng.randrange(1 << 40))
+    w.close()
+    with open(path, "rb") as f:
+        return f.read()
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_the_message_appender_writes_what_mcap_writes(tmp_path, compression):
+    """The hand-written message append (``writer._MessageAppender``) against the library it
+    replaces: byte-identical bags (records, chunk ends, message indexes, statistics, CRCs),
+    and the fast path is the one in use with the pinned mcap (requirements.txt)."""
+    import mcap
+    (tmp_path / "lib").mkdir()
+    (tmp_path / "fast").mkdir()
+    probe = BagWriter(str(tmp_path / "probe.mcap"))
+    assert (probe._append is not None) == (mcap.__version__ == "1.6.0"), mcap.__version__
+    probe.close()
+    assert mcap.__version__ == "1.6.0", "requirements.txt pins mcap 1.6.0: re-check the appender"
+    lib = _bag_written(str(tmp_path / "lib" / "x.mcap"), False, compression, _FakeClock())
+    fast = _bag_written(str(tmp_path / "fast" / "x.mcap"), True, compression, _FakeClock())
+    assert len(lib) > 100_000 and lib == fast, (len(lib), len(fast))
+    bag = open_bag(str(tmp_path / "fast" / "x.mcap"))
+    assert not bag.recovered and bag.message_count == 3000, (bag.recovered, bag.message_count)

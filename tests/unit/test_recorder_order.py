@@ -21,6 +21,7 @@ def _recorder():
     rec = SimpleNamespace(_held=[], _seq=0, _last_written=0, out_of_order=0, writer=_Writer(),
                           write_error=None, _channel=lambda topic: topic)
     rec._io = lambda write, *args: RecorderNode._io(rec, write, *args)
+    rec._write_all = lambda due: RecorderNode._write_all(rec, due)
     return rec
 
 
