@@ -6,7 +6,10 @@
   publishing the same number of messages of the same types and QoS per step, with prebuilt
   messages and no simulation (the floor controller deserializes every joint state, as the
   real one does); never with a recorder (it has no acknowledgement window: a recorder falls
-  behind it);
+  behind it). Its messages are Python messages, so each publish pays rclpy's conversion;
+  the *floor of CDR bytes* publishes the same messages serialized once (``publish(bytes)``),
+  the middleware's own cost. The walk publishes joint_states, /clock and walker_markers as
+  CDR bytes (:mod:`biped_sim.ros.cdr_patch`), so both ratios are printed;
 - ROS walk: SimulatorNode + ControllerNode in one process (EventsExecutor), without and
   with the recorder writing a bag; and ``--processes`` (startup excluded: timed from the
   first to the last step summary in the bag);
@@ -18,6 +21,7 @@ and the floor alternate ``--pairs`` times (a slow spell of the machine hits both
 that of the medians.
 
     .venv/bin/python scripts/bench_ros.py [--steps 2000] [--pairs 3] [--memory-steps 100000]
+    .venv/bin/python scripts/bench_ros.py --publish-costs      # one publish, three ways
 """
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ from biped_controller.controller_node import ControllerNode  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Vector3Stamped  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -66,7 +71,8 @@ def rss_mb() -> float:
 class FloorSim(Node):
     """Publishes per step what the simulator publishes, answers nothing, computes nothing."""
 
-    def __init__(self, ctx, counts: dict[str, int], steps: int, template_markers: MarkerArray):
+    def __init__(self, ctx, counts: dict[str, int], steps: int, template_markers: MarkerArray,
+                 raw: bool = False):
         super().__init__("floor_sim", context=ctx)
         self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type), t, node_support.qos(t))
                      for t in (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY, contract.MARKERS,
@@ -89,13 +95,18 @@ class FloorSim(Node):
         self.clock = Clock()
         self.markers = template_markers
         self.summary = Float64MultiArray(data=[0.0] * 9)
+        if raw:     # the same messages serialized once: publish() hands rmw the CDR as it is
+            from rclpy.serialization import serialize_message
+            for name in ("js_start", "js", "clock", "markers", "summary"):
+                setattr(self, name, serialize_message(getattr(self, name)))
         self.finished = False
 
     def start(self):
         self._step_start()
 
     def _step_start(self):
-        self.js_start.header.stamp.sec = self.k
+        if not isinstance(self.js_start, bytes):
+            self.js_start.header.stamp.sec = self.k
         self.pubs[contract.CLOCK].publish(self.clock)
         self.pubs[contract.JOINT_STATES].publish(self.js_start)
         self.pubs[contract.MARKERS].publish(self.markers)
@@ -179,13 +190,14 @@ def time_ros_walk(params, settings, bag_path=None, domain=DOMAIN):
         rclpy.try_shutdown(context=ctx)
 
 
-def time_floor(counts, steps, markers, domain=DOMAIN + 1):
+def time_floor(counts, steps, markers, domain=DOMAIN + 1, raw=False):
     """The middleware floor, without a recorder: the floor publishes with no acknowledgement
     window, so a recorder beside it falls behind its keep_last histories and the time says
-    nothing (measured 31 steps/s, against 101 for the walk with its window)."""
+    nothing (measured 31 steps/s, against 101 for the walk with its window). ``raw``: the
+    floor's messages are serialized once and published as CDR bytes (no rclpy conversion)."""
     ctx = node_support.init_context([], domain)
     try:
-        fs = FloorSim(ctx, counts, steps, markers)
+        fs = FloorSim(ctx, counts, steps, markers, raw=raw)
         fc = FloorController(ctx)
         ex = node_support.make_executor(ctx)
         ex.add_node(fs)
@@ -254,6 +266,49 @@ def memory_run(params, steps, every):
     return samples
 
 
+def publish_costs(rounds: int = 5, n: int = 4000) -> None:
+    """Microseconds a publish of the walk's three busiest messages, no subscriber: rclpy's
+    ``publish(msg)`` (conversion + serialization + rmw), ``publish(bytes)`` of the same CDR
+    and the simulator's way (:mod:`biped_sim.ros.cdr_patch`: patch the numbers, publish the
+    bytes); alternated ``rounds`` times, medians."""
+    from rclpy.serialization import serialize_message
+    from biped_sim.ros.cdr_patch import ClockBytes, JointStateBytes
+    from biped_sim.ros.markers import WalkerMarkers
+    ctx = node_support.init_context([], DOMAIN + 3)
+    try:
+        node = rclpy.create_node("publish_costs", context=ctx)
+        js, clk, wm = JointStateBytes(contract.JOINT_NAMES), ClockBytes(), WalkerMarkers()
+        kw = dict(k=3, foot_x=0.5, foot_world=(0.5, 0.0), leg_length=1.0,
+                  footprints=[(0.4 * i, 0.0) for i in range(10)])
+        cases = {
+            contract.JOINT_STATES: (JointState, lambda i: js.encode(i, (0.1, 0.2), (0.3, 0.4), (0.0, 0.5))),
+            contract.CLOCK: (Clock, lambda i: clk.encode(i)),
+            contract.MARKERS: (MarkerArray, lambda i: wm.update(i, (0.1, 0.0, -0.2, 0.0), **kw)),
+        }
+        times: dict = {(t, w): [] for t in cases for w in ("msg", "bytes", "patch")}
+        for topic, (cls, patch) in cases.items():
+            pub = node.create_publisher(cls, topic, node_support.qos(topic))
+            patch(0)
+            msg = deserialize_message(patch(1), cls)
+            raw = serialize_message(msg)
+            ways = {"msg": lambda i: pub.publish(msg), "bytes": lambda i: pub.publish(raw),
+                    "patch": lambda i: pub.publish(patch(i))}
+            for _ in range(rounds):
+                for way, f in ways.items():
+                    t0 = time.perf_counter()
+                    for i in range(n):
+                        f(i)
+                    times[(topic, way)].append((time.perf_counter() - t0) / n * 1e6)
+        print(f"publish costs, us (no subscriber; medians of {rounds} rounds of {n}):")
+        for topic in cases:
+            m = {w: statistics.median(times[(topic, w)]) for w in ("msg", "bytes", "patch")}
+            print(f"  {topic:16} publish(msg) {m['msg']:7.2f}   publish(bytes) {m['bytes']:6.2f}   "
+                  f"patch + publish(bytes) {m['patch']:6.2f}")
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000)
@@ -262,7 +317,12 @@ def main() -> int:
     ap.add_argument("--plant", default="linear")
     ap.add_argument("--pairs", type=int, default=3,
                     help="walk/floor pairs, interleaved; the ratios use the medians (default 3)")
+    ap.add_argument("--publish-costs", action="store_true",
+                    help="only time one publish of each busy message three ways, and stop")
     args = ap.parse_args()
+    if args.publish_costs:
+        publish_costs()
+        return 0
     params = WalkerParams(torque_law="exact", plant=args.plant)
     settings = RunSettings(steps=args.steps)
     n = args.steps
@@ -272,15 +332,17 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         time_ros_walk(params, RunSettings(steps=20))                  # warm-up (JIT, imports)
         ref = time_reference(params, n)
-        walks, floors, walk_bags = [], [], []
+        walks, floors, raw_floors, walk_bags = [], [], [], []
         for i in range(max(args.pairs, 1)):     # interleaved: a slow spell hits both sides
             walk, counts, sim_s, markers = time_ros_walk(params, settings)
             walks.append(walk)
             floors.append(time_floor(counts, n, markers))
+            raw_floors.append(time_floor(counts, n, markers, DOMAIN + 5, raw=True))
             walk_bags.append(time_ros_walk(params, settings, os.path.join(tmp, f"w{i}.mcap"), DOMAIN + 4)[0])
             print(f"  pair {i + 1}: walk / (reference + floor) = {walks[-1] / (ref + floors[-1]):.3f}",
                   flush=True)
         walk, floor = statistics.median(walks), statistics.median(floors)
+        raw_floor = statistics.median(raw_floors)
         walk_bag = statistics.median(walk_bags)
         ratios = [w / (ref + f) for w, f in zip(walks, floors)]
         print(f"medians of {len(walks)} pairs; per-pair ratios {min(ratios):.3f}-{max(ratios):.3f}")
@@ -288,10 +350,13 @@ def main() -> int:
         print(f"messages per step: {msgs / n:.1f} ({', '.join(f'{t} {c}' for t, c in counts.items())})")
         print(f"{'':32} {'wall s':>8} {'steps/s':>10}")
         for name, t in (("reference walker (no ROS)", ref), ("middleware floor", floor),
+                        ("floor of CDR bytes", raw_floor),
                         ("ROS walk, one process", walk), ("ROS walk + recorder", walk_bag)):
             print(f"  {name:30} {t:8.3f} {n / t:10,.0f}")
         r1 = walk / (ref + floor)
         print(f"ratio ROS walk / (reference + floor)            = {r1:.3f}  (target <= 1.25)")
+        print(f"ratio ROS walk / (reference + floor of bytes)   = {walk / (ref + raw_floor):.3f}  "
+              "(the walk publishes joint_states, /clock, walker_markers as CDR bytes)")
         print(f"real-time factor, one process, no bag           = {sim_s / walk:,.0f}  (target >= 100)")
         print(f"real-time factor, one process, recording        = {sim_s / walk_bag:,.0f}")
         rep, total, pwalk, nsum = processes_rate(params, RunSettings(steps=args.process_steps), tmp)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import time
-from array import array
 from typing import Any, Optional
 
 from builtin_interfaces.msg import Time
@@ -32,7 +31,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
 
@@ -45,13 +43,13 @@ from biped_sim.model.units import Units
 from biped_sim.ros import node_support
 from biped_sim.ros.ack_window import MIN_TIMEOUT_S as ACK_MIN_TIMEOUT_S, AckWindow, parse_ack
 from biped_sim.ros.discovery import missing_peers_message
+from biped_sim.ros.cdr_patch import ClockBytes, JointStateBytes
 from biped_sim.ros.markers import WalkerMarkers
 
 #: the RunSettings fields (the simulator declares all of them, besides contract.SIMULATOR_FIELDS)
 RUN_FIELDS = tuple(s["name"] for s in specs(RunSettings))
 #: every table field the simulator declares as a ROS parameter
 DECLARED_FIELDS = contract.SIMULATOR_FIELDS + RUN_FIELDS
-_NO_EFFORT = array("d")
 #: the topics the simulator publishes
 PUBLISHED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
              contract.MARKERS, contract.DIAGNOSTICS)
@@ -124,8 +122,9 @@ class SimulatorNode(Node):
         self.finished = False
         self.succeeded = False
         self.outcome: dict[str, Any] = {}
-        self.js = JointState(name=list(contract.JOINT_NAMES))
-        self.clock_msg = Clock()
+        # joint_states, heel_strike and /clock as CDR bytes patched per sample (cdr_patch)
+        self.js_bytes = JointStateBytes(contract.JOINT_NAMES)
+        self.clock_bytes = ClockBytes()
         self.clock_ns = 0
         self.walker_markers = WalkerMarkers()
         self.publish_status(OK, "waiting", "waiting for the controller"
@@ -185,17 +184,12 @@ class SimulatorNode(Node):
 
     def _pub_clock(self, ns: int) -> None:
         self.clock_ns = max(self.clock_ns, ns)
-        node_support.set_stamp(self.clock_msg.clock, ns)
-        self._pub(contract.CLOCK, self.clock_msg)
+        self._pub(contract.CLOCK, self.clock_bytes.encode(ns))
 
     def _joint_state(self, topic: str, ns: int, state, torque_nm: Optional[float]) -> None:
-        js = self.js
-        node_support.set_stamp(js.header.stamp, ns)
         pos, vel = self.seq.units.state_si(state)
-        # array.array: the generated setters take it as is (a list is checked element-wise)
-        js.position, js.velocity = array("d", pos), array("d", vel)
-        js.effort = _NO_EFFORT if torque_nm is None else array("d", (0.0, torque_nm))
-        self._pub(topic, js)
+        self._pub(topic, self.js_bytes.encode(ns, pos, vel,
+                                              None if torque_nm is None else (0.0, torque_nm)))
 
     def _markers(self, ns: int, state) -> None:
         seq = self.seq
