@@ -56,8 +56,7 @@ class ControllerNode(Node):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides or [])
         self._warn = self.get_logger().warn     # a publish over SLOW_PUBLISH_S (hot path)
         values = node_support.declare_table(self, FIELDS)
-        self._configure(values)
-        integrator.warm_up(plant_id(self.params.plant))   # before the graph sees us ready
+        self._configure(values)                 # loads the law's kernels: before we are seen ready
         node_support.live_update_validator(self, FIELDS, self._update)
         self.torque_pub = self.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD), event_callbacks=node_support.NO_PUB_EVENTS)
         self.impulse_pub = self.create_publisher(Vector3Stamped, contract.HEEL_IMPULSE_CMD,
@@ -137,6 +136,10 @@ class ControllerNode(Node):
             self.law = lambda s, prm: laws.exact_torque(s, prm, step=self.step)
         else:
             self.law = law
+        # the kernels of the exact law's Newton step, now (at start and at a live update), not
+        # in a step; every other law and plant is a closed form and loads none
+        if laws.uses_sensitivity(self.params):
+            integrator.warm_up(plant_id(self.params.plant), sensitivity=True, sampling=False)
 
     # -- callbacks ---------------------------------------------------------------------
     def joint_states_callback(self, msg: JointState) -> None:

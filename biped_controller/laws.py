@@ -85,6 +85,13 @@ def measured_torque(start: np.ndarray, params: WalkerParams) -> float:
     return _torque_for_time(tau, beta, th0, thd0, ga0, gad0)
 
 
+def uses_sensitivity(params: WalkerParams) -> bool:
+    """The law integrates the swing with its sensitivity to u (:func:`exact_torque`'s Newton
+    step on the cubic and nonlinear plants; on the linear plant the exact torque is the
+    closed form (12) of the measured state)."""
+    return params.torque_law == "exact" and params.plant != "linear"
+
+
 def exact_torque(start: np.ndarray, params: WalkerParams, *,
                  step: float = integrator.DEFAULT_STEP, t_max: float = integrator.DEFAULT_T_MAX,
                  tol: float = 1e-13, max_iter: int = 30) -> float:
@@ -96,7 +103,7 @@ def exact_torque(start: np.ndarray, params: WalkerParams, *,
     not converge, a bracket nearest the linear guess and Brent's method
     (:func:`_bracketed_torque`).
     """
-    if params.plant == "linear":
+    if params.plant == "linear":        # uses_sensitivity: the closed form, no Newton step
         return measured_torque(start, params)
     beta = params.strike_angle
     pid = plant_id(params.plant)

@@ -345,13 +345,23 @@ def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,
     return out
 
 
-def warm_up(plant: int) -> None:
-    """Compile (or load from numba's cache) the kernels ``plant`` uses, now: a node calls this
-    before it tells the graph it is ready, so its first step does not pay the JIT (under a
-    loaded machine the controller's first exact-law torque took longer than the 10 s
-    command_timeout: seen in a stress run of the suite)."""
+def warm_up(plant: int, *, guard: int = GUARD_FIXED, sensitivity: bool = False,
+            kernel: bool = False, sampling: bool = True) -> None:
+    """Compile (or load from numba's cache) the kernels a node will use, now: a node calls
+    this before it tells the graph it is ready, so its first step does not pay the JIT (under
+    a loaded machine the controller's first exact-law torque took longer than the 10 s
+    command_timeout: seen in a stress run of the suite). Only what the run uses: ``plant``
+    with ``guard``, the sensitivity kernel (Newton's method of the exact law on the cubic
+    and nonlinear plants) with ``sensitivity``, and the DOP853 kernel even on the linear
+    plant with ``kernel`` (a random push always takes it), and the swing sampler (every plant)
+    with ``sampling``. The linear plant's fixed guard is its closed form and loads no
+    kernel; the first kernel loaded costs a node's start 0.4-0.7 s (numba's target
+    context)."""
     state = np.array([0.2, -0.21, -0.2, -0.19])
-    integrate_to_guard(plant, state, 0.0, 0.4, step=0.05, t_max=0.1)
-    integrate_to_guard(plant, state, 0.0, 0.4, step=0.05, t_max=0.1, sensitivity=True)
-    integrate_to_guard(plant, state, 0.0, 0.4, step=0.05, t_max=0.1, guard=GUARD_FOOT)
-    sample(plant, state, 0.0, np.array([0.0, 0.05]), step=0.05)
+    integrate_to_guard(plant, state, 0.0, 0.4, step=0.05, t_max=0.1, guard=guard,
+                       closed_form=not kernel)
+    if sensitivity:
+        integrate_to_guard(plant, state, 0.0, 0.4, step=0.05, t_max=0.1, guard=guard,
+                           sensitivity=True)
+    if sampling:
+        sample(plant, state, 0.0, np.array([0.0, 0.05]), step=0.05)

@@ -13,24 +13,38 @@ import os
 import sys
 from typing import Optional, Sequence
 
-from biped_sim.app.cli import (analyze, basins, bifurcation, classics, figures, floquet, info,
-                               mfpt, replay, report, run, simulate, sweep, table, theory)
+import importlib
+
 from biped_sim.app.cli.common import EXAMPLES, Parser
 from biped_sim.ros.environment import setup_environment
 
-#: the commands, in the order of ``biped-walk --help``
-COMMANDS = (theory, simulate, floquet, run, table, info, analyze, report, bifurcation, replay,
-            figures, classics, mfpt, sweep, basins)
+#: the commands (modules of this package), in the order of ``biped-walk --help``
+COMMAND_NAMES = ("theory", "simulate", "floquet", "run", "table", "info", "analyze", "report",
+                 "bifurcation", "replay", "figures", "classics", "mfpt", "sweep", "basins")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``biped-walk`` parser: one subparser per module of :data:`COMMANDS`."""
+def command_modules(names: Sequence[str] = COMMAND_NAMES) -> tuple:
+    return tuple(importlib.import_module(f"biped_sim.app.cli.{n}") for n in names)
+
+
+def __getattr__(name: str):
+    """``COMMANDS``: every command module, imported on first use (PEP 562)."""
+    if name == "COMMANDS":
+        return command_modules()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def build_parser(only: Optional[str] = None) -> argparse.ArgumentParser:
+    """The ``biped-walk`` parser: one subparser per command, or only the command ``only``
+    (``main`` for ``biped-walk NAME ...``: the other commands' modules, numba among their
+    imports, are not loaded; ``biped-walk run --processes`` starts its nodes 0.3 s sooner)."""
+    modules = command_modules(COMMAND_NAMES if only is None else (only,))
     parser = Parser(prog="biped-walk", formatter_class=argparse.RawDescriptionHelpFormatter,
                     description="Semi-passive biped under a hip torque and a heel impulse "
                                 "(Zhou, Jiang & Jiang, Control and Decision 2023).",
                     epilog="\n\n".join(EXAMPLES.values()))
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for command in COMMANDS:
+    for command in modules:
         command.add_parser(sub)
     return parser
 
@@ -46,13 +60,16 @@ def main(argv: Optional[Sequence[str]] = None, console: bool = False) -> int:
     get one line and exit 2, never a traceback. ``console`` (the console script, :func:`entry`):
     the process is the command's own, so a hung ROS 2 call may end it (``run``'s loop guard);
     called as a library (False) nothing ends the caller's process."""
-    from biped_sim.model.hybrid import StepInfeasible
     setup_environment()
-    args = build_parser().parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(words[0] if words and words[0] in COMMAND_NAMES else None).parse_args(argv)
     args.console = console
     try:
-        return {command.NAME: command for command in COMMANDS}[args.command].main(args)
-    except NUMERIC_FAILURES + (StepInfeasible,) as exc:
+        return command_modules((args.command,))[0].main(args)
+    except Exception as exc:
+        from biped_sim.model.hybrid import StepInfeasible
+        if not isinstance(exc, NUMERIC_FAILURES + (StepInfeasible,)):
+            raise
         what = str(exc) or type(exc).__name__
         sys.stderr.write(f"biped-walk {args.command}: error: these inputs give no result "
                          f"({type(exc).__name__}: {what}); they are at a corner of the "
