@@ -31,10 +31,8 @@ from std_msgs.msg import Int64MultiArray
 
 from biped_controller import laws
 from biped_sim.bag import contract
-from biped_sim.model import integrator
 from biped_sim.model.hybrid import StepInfeasible
 from biped_sim.model.noise import stream
-from biped_sim.model.plants import plant_id
 from biped_sim.model.units import Units
 from biped_sim.ros import node_support
 from biped_sim.ros.ack_window import parse_ack
@@ -136,10 +134,7 @@ class ControllerNode(Node):
             self.law = lambda s, prm: laws.exact_torque(s, prm, step=self.step)
         else:
             self.law = law
-        # the kernels of the exact law's Newton step, now (at start and at a live update), not
-        # in a step; every other law and plant is a closed form and loads none
-        if laws.uses_sensitivity(self.params):
-            integrator.warm_up(plant_id(self.params.plant), sensitivity=True, sampling=False)
+        laws.warm_up(self.params)      # the law's kernels now (start, live update), not in a step
 
     # -- callbacks ---------------------------------------------------------------------
     def joint_states_callback(self, msg: JointState) -> None:

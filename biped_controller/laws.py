@@ -92,6 +92,15 @@ def uses_sensitivity(params: WalkerParams) -> bool:
     return params.torque_law == "exact" and params.plant != "linear"
 
 
+def warm_up(params: WalkerParams) -> None:
+    """Load the integrator kernels this law uses on ``params.plant`` now (the controller's
+    start, and a live update, whose callback then takes 0.4-0.7 s once): only the exact law's
+    Newton step on the cubic and nonlinear plants integrates; every other case is a closed
+    form and loads none (:func:`biped_sim.model.integrator.warm_up`)."""
+    if uses_sensitivity(params):
+        integrator.warm_up(plant_id(params.plant), sensitivity=True, sampling=False)
+
+
 def exact_torque(start: np.ndarray, params: WalkerParams, *,
                  step: float = integrator.DEFAULT_STEP, t_max: float = integrator.DEFAULT_T_MAX,
                  tol: float = 1e-13, max_iter: int = 30) -> float:

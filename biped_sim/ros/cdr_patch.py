@@ -10,9 +10,11 @@ only the changing numbers into those bytes.
 
 Where each number sits is not computed from a hand-written CDR layout: the message is
 serialized once more with a unique sentinel in every changing field, and each sentinel's
-bytes must be found exactly once (else :class:`CdrPatch` refuses, and the caller keeps
-``serialize_message``). The bytes it returns equal ``serialize_message`` of the message with
-the same values (``tests/unit/test_cdr_patch.py``, over walks of the real messages).
+bytes must be found exactly once (else :class:`LayoutError`; the tests build every message
+the simulator publishes this way). The bytes it returns decode to the message with the same
+values (``tests/unit/test_cdr_patch.py``, over walks of the real messages), with the padding
+zeroed: byte for byte what rmw's ``publish(msg)`` sends (the committed reference bag is
+re-recorded unchanged, ``tests/unit/test_figures.py::test_readme_command_reproduces_the_bag``).
 """
 from __future__ import annotations
 
@@ -34,6 +36,10 @@ class LayoutError(ValueError):
 _BASIC_SIZES = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "int16": 2,
                 "uint16": 2, "int32": 4, "uint32": 4, "float": 4, "int64": 8, "uint64": 8,
                 "double": 8}
+
+
+#: message class -> its (field name, rosidl type) pairs, in CDR order
+_FIELDS: dict = {}
 
 
 def padding(msg) -> list[int]:
@@ -83,7 +89,10 @@ def padding(msg) -> list[int]:
             raise LayoutError(f"no CDR layout for the field type {type(t).__name__}")
 
     def message(m) -> None:
-        for name, t in zip(m.get_fields_and_field_types(), m.SLOT_TYPES):
+        fields = _FIELDS.get(type(m))
+        if fields is None:
+            fields = _FIELDS[type(m)] = tuple(zip(m.get_fields_and_field_types(), m.SLOT_TYPES))
+        for name, t in fields:
             value(t, getattr(m, name))
 
     message(msg)
@@ -124,28 +133,33 @@ class CdrPatch:
         self._times = [i for i, k in reversed(list(enumerate(self._kinds))) if k == "time"]
         self._buf = bytearray()
         self._runs: list[tuple[struct.Struct, int, int, int]] = []
-        self._layout_of: dict[int, list] = {}
+        self._layout_of: dict[tuple, tuple] = {}
 
-    def rebuild(self, values: Sequence) -> bytes:
-        """The message with ``values`` assigned, serialized as the new template."""
+    def rebuild(self, values: Sequence, layout_key=None) -> bytes:
+        """The message with ``values`` assigned, serialized as the new template. The layout
+        (slot offsets, padding) is kept per ``layout_key``: what the caller knows decides
+        where the message's bytes sit (e.g. its sequence lengths). Without one, the padding
+        map of the type's walk (:func:`padding`, 0.2-0.7 ms for the markers) is the key: two
+        layouts of one length are told apart either way."""
         raw = self._serialize_with(values)
-        layout = self._layout_of.get(len(raw))
+        key = (len(raw), layout_key) if layout_key is not None else tuple(padding(self._msg))
+        layout = self._layout_of.get(key)
         if layout is None:
-            layout = self._layout_of[len(raw)] = self._locate(raw, values)
+            layout = self._layout_of[key] = self._locate(raw, values)
         self._runs, pads, end = layout
         template = bytearray(raw[:end])
         for i in pads:
             template[i] = 0
         self._buf = bytearray(template)
-        if self.encode(values) != template:         # a layout of this length, but moved
-            self._layout_of.pop(len(raw))
-            return self.rebuild(values)
+        if self.encode(values) != template:         # slots moved: locate again
+            self._layout_of[key] = self._locate(raw, values)
+            return self.rebuild(values, layout_key)
         return bytes(template)
 
     def bytes_for(self, values: Sequence) -> bytes:
         """:meth:`encode`, or :meth:`rebuild` the first time (nothing else in the message
-        changes between calls)."""
-        return self.encode(values) if self._runs else self.rebuild(values)
+        changes between calls: one layout)."""
+        return self.encode(values) if self._runs else self.rebuild(values, layout_key=())
 
     def encode(self, values: Sequence) -> bytes:
         """The template's bytes with ``values`` in the slots (the message object untouched)."""
@@ -174,9 +188,9 @@ class CdrPatch:
         from rclpy.serialization import deserialize_message
         *pads, end = padding(self._msg)
         # rclpy's serialize_message may hand back a few bytes past the message's end (seen:
-        # 4 after a JointState, as unset as the padding); rmw's publish(msg) sends the
-        # message's own length, so the template is cut there
-        if not 0 <= len(template) - end < 8:
+        # 4 after a JointState, 8 after another, as unset as the padding); rmw's publish(msg)
+        # sends the message's own length, so the template is cut there
+        if not 0 <= len(template) - end < 16:
             raise LayoutError(f"the type's layout ends at byte {end}, the CDR at {len(template)}")
         cls = type(self._msg)
         decoded = deserialize_message(template, cls)

@@ -111,6 +111,8 @@ class WalkerMarkers:
             stance, swing = LEG_COLORS[k % 2], LEG_COLORS[(k + 1) % 2]
             self.legs.colors = [stance, stance, swing, swing]
             self.feet.points = [Point(x=X, z=Z + 0.005) for X, Z in footprints[-FOOTPRINTS:]]
-            self._colored_step = k
-            return self._cdr.rebuild(values)
+            # the layout: the strings and sequences are fixed but the footprints' number
+            out = self._cdr.rebuild(values, layout_key=(len(self.legs.colors), len(self.feet.points)))
+            self._colored_step = k          # only once the new template stands
+            return out
         return self._cdr.encode(values)

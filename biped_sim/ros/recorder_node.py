@@ -240,10 +240,17 @@ class RecorderNode(Node):
 
     def _write_all(self, due: list) -> None:
         """Write ``(topic, data, log ns, publish ns)`` in order (one :meth:`_io`: a failure
-        stops the batch and the recording)."""
+        stops the batch and the recording). What a failure leaves unwritten goes back to the
+        hold-back heap, as if it had not been due yet."""
         write, channel = self.writer.write, self._channel
-        for topic, data, recv, src in due:
-            write(channel(topic), data, recv, src)
+        for i, (topic, data, recv, src) in enumerate(due):
+            try:
+                write(channel(topic), data, recv, src)
+            except BaseException:
+                for topic_, data_, recv_, src_ in due[i:]:
+                    heapq.heappush(self._held, (recv_, self._seq, src_, topic_, data_))
+                    self._seq += 1
+                raise
 
     def _io(self, write, *args) -> None:
         """One write to the bag; a failure (BagError: ENOSPC, EIO, ...) ends the recording

@@ -162,7 +162,9 @@ class SimulatorNode(Node):
     # -- parameters ------------------------------------------------------------------
     @staticmethod
     def _warm_up(params: WalkerParams) -> None:
-        """The integrator kernels of this plant, guard and push noise, now, not in a step."""
+        """The integrator kernels of this plant, guard and push noise, now, not in a step (at
+        start, and in a live update's callback, which then takes 0.4-0.7 s once if the
+        update needs a kernel not loaded yet)."""
         integrator.warm_up(plant_id(params.plant), guard=guard_code(params),
                            kernel=params.noise_push > 0.0)
 

@@ -147,3 +147,22 @@ def test_the_bytes_are_the_same_in_every_run():
         *pads, end = padding(wm.array)
         assert all(outs[-1][1][i] == 0 for i in pads) and len(outs[-1][1]) == end
     assert outs[0] == outs[1] == outs[2]
+
+
+def test_two_layouts_of_one_length_are_told_apart():
+    """frame_id 'abc' + name 'a' and frame_id '' + name 'abc': the same length and the same
+    slots, but the padding sits elsewhere (a layout cached by length zeroed a name's byte)."""
+    msg = JointState(name=["a", "swing_leg"], position=[0.0, 0.0], velocity=[0.0, 0.0])
+    msg.header.frame_id = "abc"
+
+    def assign(v):
+        _stamp(msg.header.stamp, v[0])
+        msg.position, msg.velocity = list(v[1:3]), list(v[3:5])
+    patch = CdrPatch(msg, lambda: serialize_message(msg), assign, ("time",) + ("d",) * 4)
+    first = patch.rebuild((5, 0.1, 0.2, 0.3, 0.4))
+    msg.header.frame_id, msg.name = "", ["abc", "swing_leg"]
+    second = patch.rebuild((6, 0.5, 0.6, 0.7, 0.8))
+    assert len(first) == len(second)
+    got = deserialize_message(second, JointState)
+    assert (got.header.frame_id, list(got.name)) == ("", ["abc", "swing_leg"])
+    assert list(got.position) == [0.5, 0.6] and got.header.stamp.nanosec == 6

@@ -2,7 +2,7 @@
 only those: the first kernel costs a start 0.4-0.7 s (numba's target context). In the
 default walk (linear plant, fixed guard, exact law: closed forms) the controller needs none
 and the simulator only its swing sampler. Each case runs in a child process, so the kernels
-other tests loaded do not count. The probe makes the nodes' own warm-up calls."""
+other tests loaded do not count. The probe calls the nodes' own warm-up functions."""
 from __future__ import annotations
 
 import json
@@ -18,17 +18,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 _PROBE = textwrap.dedent("""
     import json, sys
     sys.path.insert(0, {root!r})
+    from biped_sim.ros.environment import setup_environment
+    setup_environment()
     from biped_sim.model import integrator
     from biped_sim.model.params import WalkerParams
-    from biped_controller import laws
-    from biped_sim.model.hybrid import guard_code
-    from biped_sim.model.plants import plant_id
     p = WalkerParams(plant={plant!r}, torque_law={law!r}, guard={guard!r}, noise_push={push!r})
-    node = {node!r}
-    if node == "simulator":
-        integrator.warm_up(plant_id(p.plant), guard=guard_code(p), kernel=p.noise_push > 0.0)
-    elif laws.uses_sensitivity(p):
-        integrator.warm_up(plant_id(p.plant), sensitivity=True, sampling=False)
+    if {node!r} == "simulator":
+        from biped_sim.ros.simulator_node import SimulatorNode
+        SimulatorNode._warm_up(p)
+    else:
+        from biped_controller import laws
+        laws.warm_up(p)
     loaded = {{name: len(f.signatures) for name, f in vars(integrator).items()
               if hasattr(f, "signatures") and f.signatures}}
     print(json.dumps(loaded))

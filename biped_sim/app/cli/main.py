@@ -67,8 +67,10 @@ def main(argv: Optional[Sequence[str]] = None, console: bool = False) -> int:
     try:
         return command_modules((args.command,))[0].main(args)
     except Exception as exc:
-        from biped_sim.model.hybrid import StepInfeasible
-        if not isinstance(exc, NUMERIC_FAILURES + (StepInfeasible,)):
+        # StepInfeasible only if its module is loaded (a command that raised it had loaded it):
+        # any other exception must not pay numba's import on its way out
+        hybrid = sys.modules.get("biped_sim.model.hybrid")
+        if not isinstance(exc, NUMERIC_FAILURES + ((hybrid.StepInfeasible,) if hybrid else ())):
             raise
         what = str(exc) or type(exc).__name__
         sys.stderr.write(f"biped-walk {args.command}: error: these inputs give no result "
