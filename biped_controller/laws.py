@@ -23,9 +23,9 @@ from typing import Callable
 
 import numpy as np
 
-from biped_sim.model import integrator
+from biped_sim.model import integrator, noise
 from biped_sim.model.hybrid import StepInfeasible
-from biped_sim.model.params import TORQUE_LAWS, WalkerParams
+from biped_sim.model.params import SENSOR_NOISE_FIELDS, TORQUE_LAWS, WalkerParams
 from biped_sim.model.plants import linear_strike_time, plant_id
 from biped_sim.theory.closed_form import step_time
 
@@ -93,12 +93,16 @@ def uses_sensitivity(params: WalkerParams) -> bool:
 
 
 def warm_up(params: WalkerParams) -> None:
-    """Load the integrator kernels this law uses on ``params.plant`` now (the controller's
-    start, and a live update, whose callback then takes 0.4-0.7 s once): only the exact law's
-    Newton step on the cubic and nonlinear plants integrates; every other case is a closed
-    form and loads none (:func:`biped_sim.model.integrator.warm_up`)."""
+    """Load the compiled code this law uses on ``params.plant`` now (the controller's start,
+    and a live update, whose callback then takes 0.4-0.7 s once): only the exact law's Newton
+    step on the cubic and nonlinear plants integrates; every other case is a closed form and
+    loads no kernel (:func:`biped_sim.model.integrator.warm_up`). With sensor noise the law
+    sees noisy states: the noise generator too (:func:`biped_sim.model.noise.warm_up`; it
+    draws nothing else here)."""
     if uses_sensitivity(params):
         integrator.warm_up(plant_id(params.plant), sensitivity=True, sampling=False)
+    if any(getattr(params, n) for n in SENSOR_NOISE_FIELDS):
+        noise.warm_up(params)
 
 
 def exact_torque(start: np.ndarray, params: WalkerParams, *,

@@ -51,7 +51,7 @@ import scipy  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 from scipy.optimize import brentq  # noqa: E402
 
-from biped_sim.model import hybrid, integrator, plants
+from biped_sim.model import dop853, hybrid, integrator, plants
 from biped_sim.theory import closed_form
 from biped_sim.model.params import PLANTS, TORQUE_LAWS, WalkerParams
 from biped_controller import laws  # noqa: E402
@@ -208,14 +208,14 @@ def cold_compile() -> dict:
         "import json, time\n"
         "t0 = time.perf_counter()\n"
         "import numpy as np\n"
-        "from biped_sim.model import integrator\n"
+        "from biped_sim.model import dop853, integrator\n"
         "t1 = time.perf_counter()\n"
         "s = np.array([0.2, -0.2083247156166392, -0.2, -0.19187977])\n"
         "integrator.integrate_to_guard(0, s, 0.012, 0.4, closed_form=False)\n"
         "t2 = time.perf_counter()\n"
         "integrator.integrate_to_guard(2, s, 0.012, 0.4, sensitivity=True)\n"
         "t3 = time.perf_counter()\n"
-        "st = integrator._integrate_to_guard.stats\n"
+        "st = dop853._integrate_to_guard.stats\n"
         "print(json.dumps(dict(import_s=t1 - t0, first_call_s=t2 - t1, second_call_s=t3 - t2,\n"
         "                      cache_hits=sum(st.cache_hits.values()),\n"
         "                      cache_misses=sum(st.cache_misses.values()))))\n")
@@ -258,7 +258,7 @@ def _warm_up(s0: np.ndarray, beta: float, cold: bool) -> dict[str, Any]:
     """The first kernel call (cache hit or JIT) and, with ``cold``, a cold compile."""
     compile_info: dict[str, Any] = dict(import_s=_T_IMPORT)
     t_first, _ = _timed_first_call(lambda: integrator.integrate_to_guard(0, s0, 0.0, beta, closed_form=False))
-    st = integrator._integrate_to_guard.stats
+    st = dop853._integrate_to_guard.stats
     compile_info.update(first_call_s=t_first, cache_hits=sum(st.cache_hits.values()),
                         cache_misses=sum(st.cache_misses.values()), cache_path=st.cache_path)
     how = "loaded from the numba on-disk cache" if compile_info["cache_hits"] else "JIT compiled"

@@ -22,7 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
-from biped_sim.model.noise import IMPULSE, Noise, xi
+from biped_sim.model.draws import xi
+from biped_sim.model.noise import IMPULSE, Noise
 from biped_sim.model.params import WalkerParams
 from biped_sim.model.plants import midstance_speed
 

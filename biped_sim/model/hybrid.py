@@ -25,7 +25,7 @@ import numpy as np
 
 from biped_sim.model import integrator
 from biped_sim.model.impact import impact
-from biped_sim.model.noise import NoiseStream, stream
+from biped_sim.model.noise import NoiseStream, stream, warm_up as noise_warm_up
 from biped_sim.model.params import WalkerParams
 from biped_sim.model.plants import plant_id
 
@@ -63,6 +63,20 @@ def turn_frame(state: np.ndarray, d_alpha: float) -> np.ndarray:
     return out
 
 
+def warm_up(params: WalkerParams) -> None:
+    """Load now the compiled code a walk of ``params`` runs (a node's start, and a live update,
+    whose callback then takes 0.4-0.7 s once if it needs a kernel not loaded yet): the
+    integrator's kernels of the plant and guard (:func:`biped_sim.model.integrator.warm_up`;
+    the DOP853 kernel even on the linear plant with random pushes), the push's jump and the
+    noise generator when the walk draws noise. The paper's walk (linear plant, fixed guard,
+    no noise) is closed forms and loads nothing: its process never imports numba."""
+    pid = plant_id(params.plant)
+    integrator.warm_up(pid, guard=guard_code(params), kernel=params.noise_push > 0.0)
+    noise_warm_up(params)
+    if params.noise_push > 0.0:
+        push_jump(np.zeros(4), 0.0, params.plant)
+
+
 def push_jump(state: np.ndarray, dv: float, plant: str = "nonlinear") -> np.ndarray:
     """The state just after a horizontal push on the hip of impulse ``m_H dv`` (``dv`` in
     sqrt(g l): the velocity it would give a free hip; forward positive), in the model's limit
@@ -80,8 +94,9 @@ def push_jump(state: np.ndarray, dv: float, plant: str = "nonlinear") -> np.ndar
     Each plant takes its own expansion of both cosines (1 on the linear plant (7), whose swing
     equation has ``theta''`` with coefficient 1; ``1 - x^2/2`` on the cubic one (25)).
     """
+    from biped_sim.model import dop853      # numba: only when a walk is pushed
     out = np.array(state, dtype=float)
-    integrator._push_jump(plant_id(plant), out, float(dv))
+    dop853._push_jump(plant_id(plant), out, float(dv))
     return out
 
 

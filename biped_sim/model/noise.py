@@ -37,7 +37,6 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-from numba import njit
 
 from biped_sim.model.params import (NOISE_FIELDS, SENSOR_NOISE_FIELDS, WalkerParams,
                                     check_value)
@@ -86,37 +85,21 @@ class Noise:
 
 
 SENSOR, TORQUE, IMPULSE, TERRAIN, PUSH = 0, 4, 5, 6, 7    # the components j of xi(seed, walk, step, j)
-_M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 
 
-@njit(cache=True)
-def _mix(z):
-    """SplitMix64's finaliser (Steele, Lea & Flood 2014), uint64 -> uint64."""
-    z = (z ^ (z >> np.uint64(30))) * _M1
-    z = (z ^ (z >> np.uint64(27))) * _M2
-    return z ^ (z >> np.uint64(31))
-
-
-@njit(cache=True)
-def xi_pair(seed, walk, step, comp):
+def xi_pair(seed: int, walk: int, step: int, comp: int) -> tuple[float, float]:
     """The two independent standard normal draws ``(seed, walk, step, comp)`` of one Box-Muller
-    pair (all integers >= 0); :func:`xi` is the first."""
-    key = _mix(np.uint64(seed) * _GOLDEN + np.uint64(1))
-    key = _mix(key ^ (np.uint64(walk) * _GOLDEN))
-    key = _mix(key ^ (np.uint64(step) * np.uint64(8) + np.uint64(comp)))
-    h1 = _mix(key ^ np.uint64(0x632BE59BD9B4E019))
-    h2 = _mix(key ^ np.uint64(0x8CB92BA72F3D8DD7))
-    u1 = (np.float64(h1 >> np.uint64(11)) + 0.5) * 1.1102230246251565e-16   # (0, 1)
-    u2 = np.float64(h2 >> np.uint64(11)) * 1.1102230246251565e-16            # [0, 1)
-    r = math.sqrt(-2.0 * math.log(u1))
-    return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+    pair (all integers >= 0); :func:`xi` is the first. The generator is
+    :func:`biped_sim.model.draws.xi_pair` (numba, imported on the first draw: a walk without
+    noise never imports numba)."""
+    from biped_sim.model import draws
+    return draws.xi_pair(seed, walk, step, comp)
 
 
-@njit(cache=True)
-def xi(seed, walk, step, comp):
+def xi(seed: int, walk: int, step: int, comp: int) -> float:
     """The standard normal draw ``(seed, walk, step, comp)`` (all integers >= 0)."""
-    return xi_pair(seed, walk, step, comp)[0]
+    from biped_sim.model import draws
+    return draws.xi(seed, walk, step, comp)
 
 
 @dataclass
@@ -157,6 +140,16 @@ class NoiseStream:
             return None
         z_dv, z_t = xi_pair(self.noise.seed, self.walk, k, PUSH)
         return 0.5 * math.erfc(-z_t / math.sqrt(2.0)), self.noise.push * z_dv
+
+
+def warm_up(noise) -> None:
+    """Load the generator's kernels now when ``noise`` (a :class:`Noise` or a WalkerParams)
+    draws anything: a node's start, not its first step, pays numba (import and target
+    context, about a second). Without noise nothing is loaded."""
+    s = stream(noise)
+    if s is not None:
+        xi_pair(0, 0, 0, PUSH)
+        xi(0, 0, 0, SENSOR)
 
 
 def stream(noise, walk_index: int = 0) -> Optional[NoiseStream]:

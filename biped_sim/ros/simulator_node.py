@@ -35,9 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
 
 from biped_sim.bag import contract
-from biped_sim.model import integrator
-from biped_sim.model.hybrid import StepInfeasible, guard_code
-from biped_sim.model.plants import plant_id
+from biped_sim.model.hybrid import StepInfeasible, warm_up
 from biped_sim.model.params import RunSettings, WalkerParams, specs
 from biped_sim.model.sequencer import Phase, Sample, StepRecord, StepSequencer
 from biped_sim.model.units import Units
@@ -89,7 +87,7 @@ class SimulatorNode(Node):
             self.seq = StepSequencer(params, settings)
         except ValueError as exc:
             raise node_support.ParamError(str(exc)) from None
-        self._warm_up(params)                           # before the graph sees us ready
+        warm_up(params)        # the walk's compiled code (if any), before the graph sees us ready
         self.wait_for = [n for n in (self.declare_parameter("wait_for", [""]).value or []) if n]
         node_support.live_update_validator(self, DECLARED_FIELDS, self._apply_update)
 
@@ -160,17 +158,9 @@ class SimulatorNode(Node):
         return self.walker_markers.markers
 
     # -- parameters ------------------------------------------------------------------
-    @staticmethod
-    def _warm_up(params: WalkerParams) -> None:
-        """The integrator kernels of this plant, guard and push noise, now, not in a step (at
-        start, and in a live update's callback, which then takes 0.4-0.7 s once if the
-        update needs a kernel not loaded yet)."""
-        integrator.warm_up(plant_id(params.plant), guard=guard_code(params),
-                           kernel=params.noise_push > 0.0)
-
     def _apply_update(self, values: dict[str, Any]) -> None:
         params = WalkerParams.from_mapping({k: values[k] for k in contract.SIMULATOR_FIELDS})
-        self._warm_up(params)
+        warm_up(params)        # a kernel this update needs first: 0.4-0.7 s, once
         settings = RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
         self.seq.request_update(params, settings)
         changed = {k: v for k, v in values.items() if v != self.get_parameter(k).value}

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from biped_sim.model import integrator
+from biped_sim.model import dop853, integrator
 from biped_sim.model.hybrid import initial_state, swing_phase
 from biped_sim.model.params import PLANTS, WalkerParams
 from biped_sim.model.plants import plant_id, rhs, stance_energy
@@ -36,9 +36,13 @@ def test_linear_plant_matches_closed_form_10(x0, u):
     err = np.max(np.abs(strike - closed_form(s0, u, step_time(x0, BETA))))
     assert err < 1e-11, f"strike state vs (10): {err:.2e}"
     ts = np.linspace(0, tau, 7)
-    traj = integrator.sample(0, s0, u, ts)
     ref = np.array([closed_form(s0, u, t) for t in ts])
-    assert np.max(np.abs(traj - ref)) < 1e-11
+    kernel = np.empty((len(ts), 4))        # the DOP853 sampler the other plants take
+    dop853._sample(0, s0, u, 0.0, ts, integrator.DEFAULT_STEP, dop853._A, dop853._B, kernel)
+    assert np.max(np.abs(kernel - ref)) < 1e-11
+    # the linear plant's samples are the closed form (10) itself (plants.linear_state)
+    assert np.max(np.abs(integrator.sample(0, s0, u, ts) - ref)) < 1e-15
+    assert integrator.sample(0, s0, u, ts[:0]).shape == (0, 4)
 
 
 @pytest.mark.parametrize("plant", PLANTS)
@@ -75,7 +79,7 @@ def test_nonlinear_plants_match_scipy_to_1e_10(plant):
 
 @pytest.mark.parametrize("plant", PLANTS)
 def test_compiled_rhs_equals_reference_rhs(plant):
-    from biped_sim.model.integrator import _deriv
+    from biped_sim.model.dop853 import _deriv
     rng = np.random.default_rng(1)
     for _ in range(20):
         s = rng.uniform(-0.5, 0.5, 6)
