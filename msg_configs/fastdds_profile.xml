@@ -37,8 +37,19 @@
                  reply and the heartbeats after it go unanswered); the two then match only
                  at the other's next periodic announcement, 3 s apart by default: 2-3 s
                  stalls in a three-process run. A 0.25 s period bounds that wait (0.1 s
-                 measured no better, 0.5 s worse); initialAnnouncements would only cover
-                 the first seconds after a participant starts. -->
+                 measured no better, 0.5 s worse) for a participant that joins later (a
+                 foreign reader, a restarted node). In the first second after a participant
+                 starts, when the three processes of a run find each other, it announces
+                 every 50 ms (Fast DDS's default: 5 at 100 ms). scripts/bench_startup.py,
+                 20-step runs with processes, medians of 7: from the simulator up to matched
+                 0.22-0.33 s -> 0.14-0.16 s, fixed overhead 1.56-1.86 -> 1.48-1.56 s. -->
+            <initialAnnouncements>
+              <count>20</count>
+              <period>
+                <sec>0</sec>
+                <nanosec>50000000</nanosec>
+              </period>
+            </initialAnnouncements>
             <leaseAnnouncement>
               <sec>0</sec>
               <nanosec>250000000</nanosec>

@@ -294,16 +294,17 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     params_file = _write_params_file(node_parameters(
         params, settings, recorder=True,
         wait_for=[contract.FOXGLOVE_NODE] if report.foxglove else []))
-    ctx = node_support.init_context([], domain_id)
-    recorder = None
+    ctx = recorder = None
     children: list[subprocess.Popen] = []
     try:
+        # the children first: their imports (0.4-0.5 s) overlap this process's DDS start
+        children = _start_children(params_file, env, report.foxglove)
+        sim_proc = children[0]
+        ctx = node_support.init_context([], domain_id)
         recorder = RecorderNode(bag, context=ctx, compression=compression,
                                 parameters=_parameters_record(params, settings, True, domain_id),
                                 overwrite=scratch is not None,      # mkstemp made the scratch
                                 **_recorder_timeouts(settings))
-        children = _start_children(params_file, env, report.foxglove)
-        sim_proc = children[0]
         with guard:
             while not _walk_done(sim_proc, recorder, bar) and not stop:
                 guard.beat()
@@ -332,7 +333,8 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
         if scratch is not None:
             os.unlink(scratch)
             report.bag_note = None
-        node_support.teardown(ctx, [recorder], **_teardown_bound(guard, report))
+        if ctx is not None:
+            node_support.teardown(ctx, [recorder], **_teardown_bound(guard, report))
 
 
 _TEMP_PREFIX = "biped_run_"
