@@ -41,7 +41,8 @@
                  foreign reader, a restarted node). In the first second after a participant
                  starts, when the three processes of a run find each other, it announces
                  every 50 ms (Fast DDS's default: 5 at 100 ms). scripts/bench_startup.py,
-                 20-step runs with processes, medians of 7: from the simulator up to matched
+                 20-step runs with processes, medians of 7, one tree with this profile
+                 without and with these lines (two runs): from the simulator up to matched
                  0.22-0.33 s -> 0.14-0.16 s, fixed overhead 1.56-1.86 -> 1.48-1.56 s. -->
             <initialAnnouncements>
               <count>20</count>

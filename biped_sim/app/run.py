@@ -298,7 +298,7 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
     children: list[subprocess.Popen] = []
     try:
         # the children first: their imports (0.4-0.5 s) overlap this process's DDS start
-        children = _start_children(params_file, env, report.foxglove)
+        _start_children(params_file, env, report.foxglove, children)
         sim_proc = children[0]
         ctx = node_support.init_context([], domain_id)
         recorder = RecorderNode(bag, context=ctx, compression=compression,
@@ -321,10 +321,7 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
         _finish_report(report, _processes_outcome(recorder, sim_proc, stop), recorder,
                        recorder.sim_s)
     finally:
-        for ch in children:
-            if ch.poll() is None:
-                ch.kill()
-                ch.wait()
+        _stop_children(children)
         if recorder is not None:
             recorder.close("the run ended before the simulator's final status")
             report.recorded = dict(recorder.counts)
@@ -368,10 +365,11 @@ def _write_params_file(per_node: dict[str, dict[str, Any]]) -> str:
 
 
 def _start_children(params_file: str, env: dict[str, str],
-                    foxglove: Optional[tuple[str, int]] = None) -> list[subprocess.Popen]:
+                    foxglove: Optional[tuple[str, int]], children: list[subprocess.Popen]) -> None:
     """The simulator and the controller node as OS processes (the simulator first), and
-    with ``foxglove`` the bridge (``biped-foxglove``; it ends with SIGTERM after the walk)."""
-    children = []
+    with ``foxglove`` the bridge (``biped-foxglove``; it ends with SIGTERM after the walk),
+    appended to ``children`` one by one: should a later start fail, the caller still has the
+    ones that started (:func:`_stop_children`)."""
     for module in ("biped_sim.ros.simulator_node", "biped_controller.controller_node"):
         children.append(subprocess.Popen(
             [sys.executable, "-m", module, "--ros-args", "--params-file", params_file,
@@ -379,7 +377,16 @@ def _start_children(params_file: str, env: dict[str, str],
     if foxglove is not None:
         from biped_sim.app.live import start_bridge
         children.append(start_bridge(*foxglove, env))
-    return children
+
+
+def _stop_children(children: list[subprocess.Popen], grace: float = 3.0) -> None:
+    """End the children still running when a run ends early (an error here, a stop): SIGTERM
+    first (a node then ends its walk and leaves the DDS graph cleanly), SIGKILL after ``grace``
+    seconds. After a normal end they have all exited already (:func:`_reap`)."""
+    running = [ch for ch in children if ch.poll() is None]
+    for ch in running:
+        ch.terminate()
+    _reap(running, grace)
 
 
 def _walk_done(sim_proc: subprocess.Popen, recorder, bar: CountProgress) -> bool:

@@ -36,6 +36,7 @@ _A = np.ascontiguousarray(_dop.A[:_NS, :_NS], dtype=np.float64)
 _B = np.ascontiguousarray(_dop.B, dtype=np.float64)
 _C = np.ascontiguousarray(_dop.C[:_NS], dtype=np.float64)
 
+
 @njit(cache=True)
 def _deriv(plant, y, u, out, nsens, alpha=0.0):
     """ds/dt of (7) [plant 0], (25) [1] or (1) [2] (on the slope alpha); with nsens=2 also the

@@ -45,6 +45,7 @@ DEFAULT_STEP = 0.05
 #: default bound on one step's duration, normalised time (the paper's tau01 is 3.89)
 DEFAULT_T_MAX = 60.0
 
+
 def integrate_to_guard(plant: int, state: np.ndarray, u: float, beta: float, *,
                        step: float = DEFAULT_STEP, t_max: float = DEFAULT_T_MAX,
                        sensitivity: bool = False, closed_form: bool = True,
@@ -133,12 +134,18 @@ def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,
     """States, shape (len(times), 4), of the swing phase at the increasing ``times`` (from t=0):
     the linear plant's closed form (10) (:func:`~biped_sim.model.plants.linear_state`; its
     equation (7) has no slope term), the DOP853 kernel at the fixed ``step`` on the others
-    (tests/unit/test_integrator.py checks the kernel against the closed form)."""
+    (tests/unit/test_integrator.py checks the kernel against the closed form). The closed form
+    is evaluated with ``math``'s functions, time by time, as the strike is: numpy's own ``exp``
+    (with AVX-512) can differ in the last bit, and the samples are in the reference bags byte
+    for byte. ``t = 0`` gives the start state itself, as the kernel does."""
     times = np.ascontiguousarray(times, dtype=np.float64)
     if plant == 0:
         from biped_sim.model.plants import linear_state
-        return np.column_stack(linear_state(state, float(u), times)) if times.size \
-            else np.empty((0, 4))
+        start = np.asarray(state, dtype=np.float64)[:4]
+        out = np.empty((times.shape[0], 4))
+        for i, t in enumerate(times.tolist()):
+            out[i] = start if t == 0.0 else linear_state(start, float(u), t)
+        return out
     from biped_sim.model import dop853
     out = np.empty((times.shape[0], 4))
     dop853._sample(plant, np.asarray(state, dtype=np.float64), float(u), float(slope), times,

@@ -118,13 +118,11 @@ def linear_state(state, u: float, t: float) -> tuple[float, float, float, float]
     """The linear plant's swing phase (10), generalised to any start state: the state at t.
 
     ``gamma(t) = (gamma0 - theta0/2 - u) cos t + (gamma_dot0 - theta_dot0/2) sin t + theta(t)/2 + u``.
-    ``t`` a float (math's functions) or an ndarray of times (numpy's: four arrays).
     """
     th0, thd0, ga0, gad0 = (float(v) for v in state)
-    m = np if isinstance(t, np.ndarray) else math
-    ep, em = m.exp(t), m.exp(-t)
+    ep, em = math.exp(t), math.exp(-t)
     th = 0.5 * (th0 + thd0) * ep + 0.5 * (th0 - thd0) * em
     thd = 0.5 * (th0 + thd0) * ep - 0.5 * (th0 - thd0) * em
     C, D = ga0 - 0.5 * th0 - u, gad0 - 0.5 * thd0
-    ct, st = m.cos(t), m.sin(t)
+    ct, st = math.cos(t), math.sin(t)
     return th, thd, C * ct + D * st + 0.5 * th + u, -C * st + D * ct + 0.5 * thd

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 from biped_sim.model import dop853, integrator
 from biped_sim.model.hybrid import initial_state, swing_phase
 from biped_sim.model.params import PLANTS, WalkerParams
-from biped_sim.model.plants import plant_id, rhs, stance_energy
+from biped_sim.model.plants import linear_state, plant_id, rhs, stance_energy
 from biped_sim.theory.closed_form import fixed_points, step_time
 
 P = WalkerParams()
@@ -43,6 +43,10 @@ def test_linear_plant_matches_closed_form_10(x0, u):
     # the linear plant's samples are the closed form (10) itself (plants.linear_state)
     assert np.max(np.abs(integrator.sample(0, s0, u, ts) - ref)) < 1e-15
     assert integrator.sample(0, s0, u, ts[:0]).shape == (0, 4)
+    assert (integrator.sample(0, s0, u, ts[:1]) == s0).all(), "t = 0 is the start state"
+    # the time-by-time closed form is math's, bit for bit what the strike uses (no numpy exp)
+    assert all((integrator.sample(0, s0, u, np.array([t]))[0] == np.array(
+        linear_state(s0, u, t))).all() for t in ts[1:])
 
 
 @pytest.mark.parametrize("plant", PLANTS)
