@@ -140,11 +140,11 @@ def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,
     for byte. ``t = 0`` gives the start state itself, as the kernel does."""
     times = np.ascontiguousarray(times, dtype=np.float64)
     if plant == 0:
-        from biped_sim.model.plants import linear_state
+        from biped_sim.model.plants import linear_states
         start = np.asarray(state, dtype=np.float64)[:4]
-        out = np.empty((times.shape[0], 4))
-        for i, t in enumerate(times.tolist()):
-            out[i] = start if t == 0.0 else linear_state(start, float(u), t)
+        out = np.array(linear_states(start, float(u), times.tolist()), dtype=np.float64)
+        out = out.reshape(times.shape[0], 4)
+        out[times == 0.0] = start
         return out
     from biped_sim.model import dop853
     out = np.empty((times.shape[0], 4))
