@@ -132,7 +132,7 @@ def _linear_to_guard(state: np.ndarray, u: float, beta: float, t_max: float):
 def sample(plant: int, state: np.ndarray, u: float, times: np.ndarray, *,
            step: float = DEFAULT_STEP, slope: float = 0.0) -> np.ndarray:
     """States, shape (len(times), 4), of the swing phase at the increasing ``times`` (from t=0):
-    the linear plant's closed form (10) (:func:`~biped_sim.model.plants.linear_state`; its
+    the linear plant's closed form (10) (:func:`~biped_sim.model.plants.linear_states`; its
     equation (7) has no slope term), the DOP853 kernel at the fixed ``step`` on the others
     (tests/unit/test_integrator.py checks the kernel against the closed form). The closed form
     is evaluated with ``math``'s functions, time by time, as the strike is: numpy's own ``exp``
