@@ -26,11 +26,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Int64MultiArray
 
 from biped_controller import laws
-from biped_sim.bag import contract
+from biped_sim.bag import cdr, contract
 from biped_sim.model.hybrid import StepInfeasible
 from biped_sim.model.noise import stream
 from biped_sim.model.units import Units
@@ -45,6 +46,20 @@ FIELDS = contract.CONTROLLER_FIELDS + ("integrator_step", "startup_timeout", "co
 #: the controller gives up on a silent simulator after this many command_timeouts (the
 #: simulator ends a stalled walk itself after one, and says so on diagnostics)
 SILENCE_FACTOR = 2.0
+
+
+def _joint_state(data: bytes, stamp_only: bool = False):
+    """``(stamp_ns, position, velocity)`` of a ``sensor_msgs/JointState`` in CDR bytes
+    (``position``/``velocity`` None with ``stamp_only``). Little-endian plain CDR, what
+    rmw_fastrtps writes, goes through :func:`biped_sim.bag.cdr.parse_joint_state` (stamp only:
+    the arrays are skipped); any other encoding (a foreign writer) through rclpy's
+    deserializer."""
+    try:
+        ns, position, velocity, _effort = cdr.parse_joint_state(data, want_values=not stamp_only)
+    except cdr.DECODE_ERRORS:
+        msg = deserialize_message(data, JointState)
+        ns, position, velocity = node_support.stamp_ns(msg.header.stamp), msg.position, msg.velocity
+    return (ns, None, None) if stamp_only else (ns, position, velocity)
 
 
 class ControllerNode(Node):
@@ -96,14 +111,19 @@ class ControllerNode(Node):
         self.finished = False
         self.succeeded = False
         self._saw_simulator = False
+        self._warned_bad = False
         self.echo.all(values, self._publish_failed)
         self.get_logger().info(f"torque law {self.params.torque_law} on the "
                                f"{self.params.plant} model, a = {self.params.impulse_gain_a:g}, "
                                f"c = {self.params.impulse_offset_c:g}")
 
     def _listen(self) -> None:
+        # raw=True: the callback gets the CDR bytes. About 60 of a step's joint_states are swing
+        # samples the controller only reads the stamp of (liveness, the step-start match);
+        # rclpy's conversion of each into a message object is what it would otherwise pay.
         self.joint_sub = self.create_subscription(JointState, contract.JOINT_STATES,
-                                                  self.joint_states_callback, node_support.qos(contract.JOINT_STATES), event_callbacks=node_support.NO_SUB_EVENTS)
+                                                  self.joint_states_callback, node_support.qos(contract.JOINT_STATES), event_callbacks=node_support.NO_SUB_EVENTS,
+                                                  raw=True)
         self.strike_sub = self.create_subscription(JointState, contract.HEEL_STRIKE,
                                                    self.heel_strike_callback, node_support.qos(contract.HEEL_STRIKE), event_callbacks=node_support.NO_SUB_EVENTS)
 
@@ -137,16 +157,27 @@ class ControllerNode(Node):
         laws.warm_up(self.params)      # the law's kernels now (start, live update), not in a step
 
     # -- callbacks ---------------------------------------------------------------------
-    def joint_states_callback(self, msg: JointState) -> None:
-        ns = node_support.stamp_ns(msg.header.stamp)
+    def joint_states_callback(self, data: bytes) -> None:
+        """A ``joint_states`` message as CDR bytes: its stamp always, its state only when it is
+        the step start (:func:`_joint_state`)."""
+        try:
+            ns = _joint_state(data, stamp_only=True)[0]
+        except Exception as exc:            # noqa: BLE001 - a foreign writer's bytes
+            self._bad_message(exc)
+            return
         self._heard(ns)
         if not self.expect_step_start or self.finished:
             return
         if self.strike_ns is not None and ns != self.strike_ns:
             return
+        try:
+            _ns, position, velocity = _joint_state(data)
+            state = self.units.state_model(position, velocity)
+        except Exception as exc:            # noqa: BLE001 - a foreign writer's bytes
+            self._bad_message(exc)
+            return
         self.expect_step_start = False
         self._saw_simulator = True
-        state = self.units.state_model(msg.position, msg.velocity)
         k, self.step_starts = self.step_starts, self.step_starts + 1
         if self.noise is not None:
             state = self.noise.sensed(state, k)                 # what the sensors report
@@ -159,10 +190,19 @@ class ControllerNode(Node):
             self.get_logger().error(reason)
             self._report(reason, ns)
             u = math.nan
-        self.torque_cmd.header.stamp = msg.header.stamp
+        node_support.set_stamp(self.torque_cmd.header.stamp, ns)
         self.torque_cmd.effort = [u * self.units.torque]
         if self._pub(self.torque_pub, self.torque_cmd):
             self.steps_commanded += 1
+
+    def _bad_message(self, exc: Exception) -> None:
+        """A ``joint_states`` message that is no JointState (only a foreign writer can send one):
+        skipped, with one warning per run."""
+        if not self._warned_bad:
+            self._warned_bad = True
+            self._warn(f"skipped a {contract.JOINT_STATES} message that does not decode as "
+                       f"sensor_msgs/msg/JointState ({type(exc).__name__}: {exc}); a foreign "
+                       "publisher on the topic?")
 
     def heel_strike_callback(self, msg: JointState) -> None:
         if self.finished:
