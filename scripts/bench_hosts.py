@@ -35,12 +35,29 @@ from stack import CONFIG, Stack, Walk, assert_complete_bag, base_env, step_log_t
 DOMAIN = 69
 
 
+#: a gap between two step summaries longer than this many median gaps counts as a stall
+STALL_FACTOR = 10.0
+
+
 def rate(bag: Path) -> tuple[int, float]:
     """(steps, steps/s between the first and the last step summary's receive time)."""
     times = sorted(step_log_times(bag))
     if len(times) < 2:
         return len(times), float("nan")
     return len(times), (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
+
+
+def stalls(bag: Path) -> tuple[int, float, float]:
+    """(stalls, their total s, the longest gap s) between consecutive step summaries: a stall is
+    a gap over STALL_FACTOR median gaps (a repair waiting for a heartbeat, say); these tell a
+    run slowed throughout from one that stopped now and then."""
+    times = sorted(step_log_times(bag))
+    gaps = sorted((b - a) / 1e9 for a, b in zip(times, times[1:]))
+    if not gaps:
+        return 0, 0.0, 0.0
+    limit = STALL_FACTOR * gaps[len(gaps) // 2]
+    long = [g for g in gaps if g > limit]
+    return len(long), sum(long), gaps[-1]
 
 
 def across_hosts(steps: int, mode: str, out: Path) -> dict:
@@ -55,7 +72,7 @@ def across_hosts(steps: int, mode: str, out: Path) -> dict:
         messages = sum(t.count for t in assert_complete_bag(s.bag, steps).topics.values())
         n, r = rate(s.bag)
         udp = {k: s.udp_delta(k) for k in net.hosts}
-        return dict(steps=n, rate=r, wall=wall, rcvbuf={k: u["RcvbufErrors"] for k, u in udp.items()},
+        return dict(steps=n, rate=r, wall=wall, stalls=stalls(s.bag), rcvbuf={k: u["RcvbufErrors"] for k, u in udp.items()},
                     datagrams=udp["a"]["InDatagrams"], messages=messages)
     finally:
         net.destroy()
@@ -79,7 +96,7 @@ def one_host(steps: int, out: Path) -> dict:
         messages = sum(t.count for t in assert_complete_bag(bag, steps).topics.values())
         n, rt = rate(bag)
         after = netns.udp_counters(host)
-        return dict(steps=n, rate=rt, wall=wall,
+        return dict(steps=n, rate=rt, wall=wall, stalls=stalls(bag),
                     rcvbuf={"a": after["RcvbufErrors"] - before["RcvbufErrors"]},
                     datagrams=after["InDatagrams"] - before["InDatagrams"], messages=messages)
     finally:
@@ -105,12 +122,14 @@ def main() -> int:
             rows.append(("one host (run --processes)", one_host(opts.steps, Path(tmp))))
     print(f"{opts.steps} steps, paper_period1.yaml, unpaced, {os.cpu_count()} cores")
     print("| run | steps/s (first to last step) | whole command s | messages in the bag | UDP "
-          "datagrams received on the recorder's host | RcvbufErrors per host |")
-    print("|---|---|---|---|---|---|")
+          "datagrams received on the recorder's host | RcvbufErrors per host | stalls: count, "
+          f"total s, longest gap s (gaps over {STALL_FACTOR:g} median steps) |")
+    print("|---|---|---|---|---|---|---|")
     for name, m in rows:
         errs = ", ".join(f"{k}: {v}" for k, v in m["rcvbuf"].items())
+        n_st, total, longest = m["stalls"]
         print(f"| {name} | {m['rate']:.1f} | {m['wall']:.1f} | {m['messages']} | {m['datagrams']} "
-              f"| {errs} |")
+              f"| {errs} | {n_st}, {total:.2f}, {longest:.3f} |")
     cross = [m["rate"] for name, m in rows if name.startswith("three")]
     single = [m["rate"] for name, m in rows if name.startswith("one")]
     print(f"rate across hosts / one host: {sum(cross) / len(cross) / (sum(single) / len(single)):.3f}")
