@@ -37,7 +37,7 @@
 topics:
   - topic: joint_states
     type: sensor_msgs/msg/JointState
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 2000}
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "position rad, velocity rad/s, effort N m (effort[1] = hip torque on the swing leg)"
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
@@ -48,7 +48,7 @@ topics:
       ended the previous step (step 0: stamp 0); swing samples carry effort [0, hip torque].
   - topic: /clock
     type: rosgraph_msgs/msg/Clock
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 2000}
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "s (sim time)"
     publisher: biped_simulator
     subscribers: [every node with use_sim_time, biped_recorder]

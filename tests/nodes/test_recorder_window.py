@@ -34,7 +34,7 @@ def _stack(ctx, path, settings, params=PAPER):
 
 
 def test_more_samples_per_step_than_the_window_pause_and_lose_nothing(tmp_path):
-    """4000 Hz: about 5000 joint_states per step, five times the window of 1000 (before the
+    """4000 Hz: about 5000 joint_states per step, twenty times the window of 250 (before the
     window, a keep_all history of 5000 deadlocked the lockstep, issue 10)."""
     path = str(tmp_path / "dense.mcap")
     rep = run(PAPER, RunSettings(steps=3, publish_rate=4000.0, marker_rate=0.0), bag=path,
