@@ -34,7 +34,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from biped_sim.bag import contract
+from biped_sim.bag import cdr, contract
 from biped_sim.ros.environment import setup_environment
 
 setup_environment()
@@ -134,16 +134,21 @@ class FloorSim(Node):
 
 
 class FloorController(Node):
-    """Answers step starts and strikes with prebuilt commands (deserializing as the real one)."""
+    """Answers step starts and strikes with prebuilt commands, taking ``joint_states`` as the
+    real controller does in each floor: issue 3's floor deserializes every joint state and has
+    ``use_sim_time`` (its TimeSource takes every /clock message), as the controller did then;
+    the floor of CDR bytes (``raw``) takes the bytes and reads the stamp and the effort count
+    only, without ``use_sim_time``, as the controller does now."""
 
-    def __init__(self, ctx):
+    def __init__(self, ctx, raw: bool = False):
         from rclpy.parameter import Parameter
-        # use_sim_time as the real controller: its TimeSource takes every /clock message
         super().__init__("floor_controller", context=ctx,
-                         parameter_overrides=[Parameter("use_sim_time", value=True)])
+                         parameter_overrides=[Parameter("use_sim_time", value=not raw)])
         self.tp = self.create_publisher(JointState, contract.HIP_TORQUE_CMD, node_support.qos(contract.HIP_TORQUE_CMD))
         self.ip = self.create_publisher(Vector3Stamped, contract.HEEL_IMPULSE_CMD, node_support.qos(contract.HEEL_IMPULSE_CMD))
-        self.create_subscription(JointState, contract.JOINT_STATES, self.js_callback, node_support.qos(contract.JOINT_STATES))
+        self.create_subscription(JointState, contract.JOINT_STATES,
+                                 self.js_bytes_callback if raw else self.js_callback,
+                                 node_support.qos(contract.JOINT_STATES), raw=raw)
         self.create_subscription(JointState, contract.HEEL_STRIKE, self.strike_callback, node_support.qos(contract.HEEL_STRIKE))
         self.torque = JointState(name=["hip"], effort=[1.0])
         self.impulse = Vector3Stamped()
@@ -151,6 +156,12 @@ class FloorController(Node):
     def js_callback(self, msg):
         if len(msg.effort) == 0:
             self.torque.header.stamp = msg.header.stamp
+            self.tp.publish(self.torque)
+
+    def js_bytes_callback(self, data):
+        ns, _p, _v, n_effort = cdr.parse_joint_state(data, want_values=False)
+        if n_effort == 0:
+            node_support.set_stamp(self.torque.header.stamp, ns)
             self.tp.publish(self.torque)
 
     def strike_callback(self, msg):
@@ -198,7 +209,7 @@ def time_floor(counts, steps, markers, domain=DOMAIN + 1, raw=False):
     ctx = node_support.init_context([], domain)
     try:
         fs = FloorSim(ctx, counts, steps, markers, raw=raw)
-        fc = FloorController(ctx)
+        fc = FloorController(ctx, raw=raw)
         ex = node_support.make_executor(ctx)
         ex.add_node(fs)
         ex.add_node(fc)

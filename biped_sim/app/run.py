@@ -79,9 +79,11 @@ def node_parameters(params: WalkerParams, settings: RunSettings, recorder: bool 
     """
     w, r = params.as_dict(), settings.as_dict()
     sim = {k: w[k] for k in contract.SIMULATOR_FIELDS} | r
+    # no use_sim_time for the controller: it never reads its ROS clock (its timers are steady,
+    # its stamps are those of the messages it answers), and with it rclpy's TimeSource would
+    # take every /clock message, about 60 a step (README, benchmark of the ROS 2 walk)
     ctl = {k: w[k] for k in contract.CONTROLLER_FIELDS} | {
-        k: r[k] for k in ("integrator_step", "startup_timeout", "command_timeout")} | {
-        "use_sim_time": True}
+        k: r[k] for k in ("integrator_step", "startup_timeout", "command_timeout")}
     if recorder:
         sim["wait_for"] = [contract.RECORDER_NODE]          # two lists: one would become a YAML
         ctl["wait_for"] = [contract.RECORDER_NODE]          # alias, which rcl does not parse
