@@ -34,7 +34,7 @@ from biped_controller import laws
 from biped_sim.bag import cdr, contract
 from biped_sim.model.hybrid import StepInfeasible
 from biped_sim.model.noise import stream
-from biped_sim.model.units import Units
+from biped_sim.model.units import Units, join_ns
 from biped_sim.ros import node_support
 from biped_sim.ros.ack_window import parse_ack
 from biped_sim.ros.discovery import missing_peers_message
@@ -49,17 +49,18 @@ SILENCE_FACTOR = 2.0
 
 
 def _joint_state(data: bytes, stamp_only: bool = False):
-    """``(stamp_ns, position, velocity)`` of a ``sensor_msgs/JointState`` in CDR bytes
-    (``position``/``velocity`` None with ``stamp_only``). Little-endian plain CDR, what
-    rmw_fastrtps writes, goes through :func:`biped_sim.bag.cdr.parse_joint_state` (stamp only:
-    the arrays are skipped); any other encoding (a foreign writer) through rclpy's
-    deserializer."""
+    """``((sec, nanosec), position, velocity)`` of a ``sensor_msgs/JointState`` in CDR bytes:
+    the header stamp as written (a reply copies it field by field), ``position``/``velocity``
+    None with ``stamp_only``. Little-endian plain CDR, what rmw_fastrtps writes, goes through
+    :func:`biped_sim.bag.cdr.parse_joint_state` (stamp only: the arrays are skipped); any other
+    encoding (a foreign writer) through rclpy's deserializer."""
     try:
-        ns, position, velocity, _effort = cdr.parse_joint_state(data, want_values=not stamp_only)
+        _ns, position, velocity, _effort = cdr.parse_joint_state(data, want_values=not stamp_only)
+        stamp = cdr.stamp_fields(data)
     except cdr.DECODE_ERRORS:
         msg = deserialize_message(data, JointState)
-        ns, position, velocity = node_support.stamp_ns(msg.header.stamp), msg.position, msg.velocity
-    return (ns, None, None) if stamp_only else (ns, position, velocity)
+        stamp, position, velocity = (msg.header.stamp.sec, msg.header.stamp.nanosec), msg.position, msg.velocity
+    return (stamp, None, None) if stamp_only else (stamp, position, velocity)
 
 
 class ControllerNode(Node):
@@ -161,10 +162,11 @@ class ControllerNode(Node):
         """A ``joint_states`` message as CDR bytes: its stamp always, its state only when it is
         the step start (:func:`_joint_state`)."""
         try:
-            ns = _joint_state(data, stamp_only=True)[0]
+            stamp = _joint_state(data, stamp_only=True)[0]
         except Exception as exc:            # noqa: BLE001 - a foreign writer's bytes
             self._bad_message(exc)
             return
+        ns = join_ns(*stamp)
         self._heard(ns)
         if not self.expect_step_start or self.finished:
             return
@@ -190,24 +192,27 @@ class ControllerNode(Node):
             self.get_logger().error(reason)
             self._report(reason, ns)
             u = math.nan
-        node_support.set_stamp(self.torque_cmd.header.stamp, ns)
+        self.torque_cmd.header.stamp.sec, self.torque_cmd.header.stamp.nanosec = stamp
         self.torque_cmd.effort = [u * self.units.torque]
         if self._pub(self.torque_pub, self.torque_cmd):
             self.steps_commanded += 1
 
     def _bad_message(self, exc: Exception) -> None:
-        """A ``joint_states`` message that is no JointState (only a foreign writer can send one):
-        skipped, with one warning per run."""
+        """A ``joint_states`` or ``heel_strike`` message that is no joint state of the walker
+        (only a foreign writer can send one): skipped, with one warning per run."""
         if not self._warned_bad:
             self._warned_bad = True
-            self._warn(f"skipped a {contract.JOINT_STATES} message that does not decode as "
-                       f"sensor_msgs/msg/JointState ({type(exc).__name__}: {exc}); a foreign "
-                       "publisher on the topic?")
+            self._warn(f"skipped a {contract.JOINT_STATES} or {contract.HEEL_STRIKE} message that "
+                       f"is no walker state ({type(exc).__name__}: {exc}); a foreign publisher "
+                       "on the topic?")
 
     def heel_strike_callback(self, msg: JointState) -> None:
         if self.finished:
             return
         self._heard(node_support.stamp_ns(msg.header.stamp))
+        if not msg.velocity:
+            self._bad_message(IndexError("a heel_strike message without velocities"))
+            return
         theta_dot_minus = float(msg.velocity[0]) * self.units.time
         p = laws.impulse(theta_dot_minus, self.params)                  # (6)
         self.impulse_cmd.header.stamp = msg.header.stamp

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -118,8 +119,10 @@ def main() -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_hosts_") as tmp:
         for i in range(opts.repeat):
-            rows.append((f"three hosts ({opts.discovery})", across_hosts(opts.steps, opts.discovery, Path(tmp))))
-            rows.append(("one host (run --processes)", one_host(opts.steps, Path(tmp))))
+            out = Path(tmp) / f"run{i}"             # a bag of its own per repeat
+            out.mkdir()
+            rows.append((f"three hosts ({opts.discovery})", across_hosts(opts.steps, opts.discovery, out)))
+            rows.append(("one host (run --processes)", one_host(opts.steps, out)))
     print(f"{opts.steps} steps, paper_period1.yaml, unpaced, {os.cpu_count()} cores")
     print("| run | steps/s (first to last step) | whole command s | messages in the bag | UDP "
           "datagrams received on the recorder's host | RcvbufErrors per host | stalls: count, "
@@ -133,6 +136,10 @@ def main() -> int:
     cross = [m["rate"] for name, m in rows if name.startswith("three")]
     single = [m["rate"] for name, m in rows if name.startswith("one")]
     print(f"rate across hosts / one host: {sum(cross) / len(cross) / (sum(single) / len(single)):.3f}")
+    if len(cross) > 1:
+        pairs = [c / o for c, o in zip(cross, single)]
+        print(f"per run (each across-hosts run over the one-host run after it): "
+              f"{', '.join(f'{r:.3f}' for r in pairs)}; median {statistics.median(pairs):.3f}")
     return 0
 
 

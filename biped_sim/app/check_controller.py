@@ -336,8 +336,7 @@ def check_controller(path: str, overrides: dict[str, Any], *, domain_id: int = 0
     nodes: list = []
     try:
         nodes.append(ControllerNode(context=ctx, parameter_overrides=(
-            [Parameter(k, value=v) for k, v in values.items()]
-            + [Parameter("use_sim_time", value=True)])))
+            [Parameter(k, value=v) for k, v in values.items()])))    # as run(): no use_sim_time
         executor = node_support.make_executor(ctx)
         executor.add_node(nodes[0])
         driver = Lockstep(ctx, executor, bag, report, controls, reply_timeout)

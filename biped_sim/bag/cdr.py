@@ -23,7 +23,7 @@ from typing import Any
 
 from biped_sim.model.units import NS_PER_S
 
-__all__ = ["DECODE_ERRORS", "parse_joint_state", "parse_vector3_stamped",
+__all__ = ["DECODE_ERRORS", "parse_joint_state", "stamp_fields", "parse_vector3_stamped",
            "parse_float64_multiarray", "parse_diagnostic_array"]
 
 #: what the parsers raise on bytes that are not a message of their type
@@ -57,6 +57,13 @@ def _string(d, off: int) -> tuple[str, int]:
     if n == 0 or off + n > len(d):
         raise ValueError("bad string length")
     return bytes(d[off:off + n - 1]).decode("utf-8"), off + n
+
+
+def stamp_fields(d) -> tuple[int, int]:
+    """``(sec, nanosec)`` of the header stamp, as written, of a little-endian CDR message that
+    starts with a ``std_msgs/Header`` (a reply that copies a request's stamp copies these)."""
+    _check_le(d)
+    return _STAMP(d, 4)
 
 
 def _header(d) -> tuple[int, int]:

@@ -13,7 +13,8 @@ from sensor_msgs.msg import JointState
 
 from biped_controller import controller_node
 from biped_controller.controller_node import ControllerNode, _joint_state
-from biped_sim.ros import node_support
+from biped_sim.model.params import WalkerParams
+from biped_sim.model.units import Units, join_ns
 
 
 def _msg(sec: int, nsec: int, effort) -> JointState:
@@ -24,13 +25,17 @@ def _msg(sec: int, nsec: int, effort) -> JointState:
 
 
 @pytest.mark.parametrize("effort", [(), (0.0, 1.25)])       # a step start, a swing sample
-def test_stamp_and_state_equal_rclpy_deserializer(effort):
+def test_stamp_and_state_equal_rclpy_deserializer(effort, monkeypatch):
     data = serialize_message(_msg(12, 345_678_901, effort))
     ref = deserialize_message(data, JointState)
-    ns, position, velocity = _joint_state(data)
-    assert ns == node_support.stamp_ns(ref.header.stamp) == 12_345_678_901
+
+    def no_rclpy(*_a):
+        raise AssertionError("the simulator's bytes must not need rclpy's deserializer")
+    monkeypatch.setattr(controller_node, "deserialize_message", no_rclpy)
+    stamp, position, velocity = _joint_state(data)
+    assert stamp == (ref.header.stamp.sec, ref.header.stamp.nanosec) == (12, 345_678_901)
     assert tuple(position) == tuple(ref.position) and tuple(velocity) == tuple(ref.velocity)
-    assert _joint_state(data, stamp_only=True) == (ns, None, None)
+    assert _joint_state(data, stamp_only=True) == (stamp, None, None)
 
 
 def _big_endian_joint_state(sec: int, nsec: int, position, velocity) -> bytes:
@@ -70,18 +75,51 @@ def test_another_encoding_goes_through_rclpy():
     data = _big_endian_joint_state(3, 7, (0.25, -0.25), (-1.5, 0.5))
     ref = deserialize_message(data, JointState)
     assert tuple(ref.position) == (0.25, -0.25)                 # the hand encoding is right
-    ns, position, velocity = _joint_state(data)
-    assert ns == node_support.stamp_ns(ref.header.stamp) == 3_000_000_007
+    stamp, position, velocity = _joint_state(data)
+    assert stamp == (ref.header.stamp.sec, ref.header.stamp.nanosec) == (3, 7)
     assert tuple(position) == (0.25, -0.25) and tuple(velocity) == (-1.5, 0.5)
 
 
-def test_bytes_that_are_no_joint_state_are_skipped_with_one_warning():
-    warnings = []
-    fake = types.SimpleNamespace(_warned_bad=False, _warn=warnings.append, finished=False,
-                                 heard=[])
-    fake._bad_message = types.MethodType(ControllerNode._bad_message, fake)
+def _fake_controller(strike_ns=None):
+    """What joint_states_callback touches of a ControllerNode, recorded."""
+    fake = types.SimpleNamespace(
+        _warned_bad=False, warnings=[], finished=False, heard=[], replies=[],
+        expect_step_start=True, strike_ns=strike_ns, step_starts=0, steps_commanded=0,
+        _saw_simulator=False, noise=None, params=None, units=Units.of(WalkerParams()),
+        law=lambda state, _params: 0.5, torque_pub=None, torque_cmd=JointState(name=["hip"]))
+    fake._warn = fake.warnings.append
     fake._heard = fake.heard.append
+    fake._bad_message = types.MethodType(ControllerNode._bad_message, fake)
+
+    def pub(_publisher, msg):
+        fake.replies.append((msg.header.stamp.sec, msg.header.stamp.nanosec, list(msg.effort)))
+        return True
+    fake._pub = pub
+    return fake
+
+
+def test_the_step_start_is_answered_with_its_stamp_as_written():
+    fake = _fake_controller(strike_ns=join_ns(12, 345_678_901))
+    ControllerNode.joint_states_callback(fake, serialize_message(_msg(12, 345_678_000, (0.0, 1.0))))
+    assert fake.replies == [] and fake.expect_step_start          # a swing sample: only heard
+    ControllerNode.joint_states_callback(fake, serialize_message(_msg(12, 345_678_901, ())))
+    assert fake.replies == [(12, 345_678_901, [0.5 * fake.units.torque])]
+    assert fake.heard == [12_345_678_000, 12_345_678_901] and not fake.expect_step_start
+    assert fake.steps_commanded == 1 and fake.step_starts == 1 and fake.warnings == []
+
+
+def test_a_step_start_without_two_joints_is_skipped_and_still_awaited():
+    fake = _fake_controller(strike_ns=join_ns(3, 7))
+    short = _msg(3, 7, ())
+    short.position, short.velocity = [0.1], [0.2]
+    for _ in range(2):
+        ControllerNode.joint_states_callback(fake, serialize_message(short))
+    assert fake.replies == [] and fake.expect_step_start and len(fake.warnings) == 1
+
+
+def test_bytes_that_are_no_joint_state_are_skipped_with_one_warning():
+    fake = _fake_controller()
     for _ in range(3):
         ControllerNode.joint_states_callback(fake, b"\x00\x01\x00\x00garbage")
-    assert fake.heard == [] and len(warnings) == 1
-    assert controller_node.contract.JOINT_STATES in warnings[0]
+    assert fake.heard == [] and fake.replies == [] and len(fake.warnings) == 1
+    assert controller_node.contract.JOINT_STATES in fake.warnings[0]
