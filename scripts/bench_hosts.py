@@ -40,19 +40,23 @@ DOMAIN = 69
 STALL_FACTOR = 10.0
 
 
-def rate(bag: Path) -> tuple[int, float]:
+def step_times(bag: Path) -> list[int]:
+    """The sorted receive times (ns) of the bag's step summaries: one read of the bag for
+    :func:`rate` and :func:`stalls`."""
+    return sorted(step_log_times(bag))
+
+
+def rate(times: list[int]) -> tuple[int, float]:
     """(steps, steps/s between the first and the last step summary's receive time)."""
-    times = sorted(step_log_times(bag))
     if len(times) < 2:
         return len(times), float("nan")
     return len(times), (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
 
 
-def stalls(bag: Path) -> tuple[int, float, float]:
+def stalls(times: list[int]) -> tuple[int, float, float]:
     """(stalls, their total s, the longest gap s) between consecutive step summaries: a stall is
     a gap over STALL_FACTOR median gaps (a repair waiting for a heartbeat, say); these tell a
     run slowed throughout from one that stopped now and then."""
-    times = sorted(step_log_times(bag))
     gaps = sorted((b - a) / 1e9 for a, b in zip(times, times[1:]))
     if not gaps:
         return 0, 0.0, 0.0
@@ -71,9 +75,10 @@ def across_hosts(steps: int, mode: str, out: Path) -> dict:
         if codes != {"recorder": 0, "controller": 0, "simulator": 0}:
             raise SystemExit(f"across hosts: exit codes {codes}\n{s.report()}")
         messages = sum(t.count for t in assert_complete_bag(s.bag, steps).topics.values())
-        n, r = rate(s.bag)
+        times = step_times(s.bag)
+        n, r = rate(times)
         udp = {k: s.udp_delta(k) for k in net.hosts}
-        return dict(steps=n, rate=r, wall=wall, stalls=stalls(s.bag), rcvbuf={k: u["RcvbufErrors"] for k, u in udp.items()},
+        return dict(steps=n, rate=r, wall=wall, stalls=stalls(times), rcvbuf={k: u["RcvbufErrors"] for k, u in udp.items()},
                     datagrams=udp["a"]["InDatagrams"], messages=messages)
     finally:
         net.destroy()
@@ -95,9 +100,10 @@ def one_host(steps: int, out: Path) -> dict:
         if r.returncode != 0:
             raise SystemExit(f"one host: exit {r.returncode}: {r.stderr[-2000:]}")
         messages = sum(t.count for t in assert_complete_bag(bag, steps).topics.values())
-        n, rt = rate(bag)
+        times = step_times(bag)
+        n, rt = rate(times)
         after = netns.udp_counters(host)
-        return dict(steps=n, rate=rt, wall=wall, stalls=stalls(bag),
+        return dict(steps=n, rate=rt, wall=wall, stalls=stalls(times),
                     rcvbuf={"a": after["RcvbufErrors"] - before["RcvbufErrors"]},
                     datagrams=after["InDatagrams"] - before["InDatagrams"], messages=messages)
     finally:
