@@ -1,7 +1,7 @@
 """ament_python package: biped_sim (plant side, bags, analysis) and biped_controller."""
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = "biped_walker"
 
@@ -17,6 +17,9 @@ setup(
          + glob("msg_configs/*.json")),                             # + the Foxglove layout
     ],
     package_data={"biped_sim.app": ["report_template.html"]},
+    # the public relay's sending thread (biped_sim/ros/relay.py): C, so that it takes no GIL
+    ext_modules=[Extension("biped_sim.ros._relay", ["biped_sim/ros/_relay.c"],
+                           extra_compile_args=["-O2", "-Wall"])],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="biped dev",

@@ -122,10 +122,12 @@ class ControllerNode(Node):
         # raw=True: the callback gets the CDR bytes. About 60 of a step's joint_states are swing
         # samples the controller only reads the stamp of (liveness, the step-start match);
         # rclpy's conversion of each into a message object is what it would otherwise pay.
-        self.joint_sub = self.create_subscription(JointState, contract.JOINT_STATES,
+        # The walk's own copies (contract.own_name: _biped/...), never the public relay's: a
+        # foreign reader that stalls the relay then cannot stall the lockstep.
+        self.joint_sub = self.create_subscription(JointState, contract.own_name(contract.JOINT_STATES),
                                                   self.joint_states_callback, node_support.qos(contract.JOINT_STATES), event_callbacks=node_support.NO_SUB_EVENTS,
                                                   raw=True)
-        self.strike_sub = self.create_subscription(JointState, contract.HEEL_STRIKE,
+        self.strike_sub = self.create_subscription(JointState, contract.own_name(contract.HEEL_STRIKE),
                                                    self.heel_strike_callback, node_support.qos(contract.HEEL_STRIKE), event_callbacks=node_support.NO_SUB_EVENTS)
 
     def _listen_when_ready(self) -> None:
@@ -260,7 +262,7 @@ class ControllerNode(Node):
             return
         now = time.monotonic()
         if not self._saw_simulator and now - self.started > self.startup_timeout:
-            missing = [f"{contract.SIMULATOR_NODE} (publishing {contract.JOINT_STATES})"]
+            missing = [f"{contract.SIMULATOR_NODE} (publishing {contract.own_name(contract.JOINT_STATES)})"]
             missing += [f"{n} (subscribing to {contract.HIP_TORQUE_CMD})" for n in self.wait_for
                         if not self._subscribed_by(n)]
             self.finish("timeout", missing_peers_message(missing, self.startup_timeout,

@@ -32,6 +32,13 @@
 # recorder has taken it has received, every sample it has not received is still in the writer's
 # history, and reliable delivery repairs any loss from it. A recorder that stops acknowledging for
 # command_timeout ends the run (timeout), as a controller that stops answering does.
+# Foreign readers (relayed: true): the simulator publishes such a topic twice. The walk's own
+# copy, on the hidden name _biped/<topic> (/_biped/clock for /clock), is published by the walk's
+# thread and read only by the stack's nodes (the recorder, which stores it under the public
+# name, and the controller). The public name is published by the relay's thread, which takes no
+# GIL (biped_sim/ros/relay.py), so a foreign reader that is slow or dies costs that thread, not
+# the walk; it gets every message unless a stuck send fills the relay's queue (4096 messages),
+# and then loses the oldest, as from any keep_last writer.
 # `depth` is also the depth a keep_last reader of the topic should use. `recorded: false` marks the
 # one control topic the recorder does not store (its own acknowledgements).
 topics:
@@ -39,6 +46,7 @@ topics:
     type: sensor_msgs/msg/JointState
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "position rad, velocity rad/s, effort N m (effort[1] = hip torque on the swing leg)"
+    relayed: true
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
     description: >-
@@ -50,6 +58,7 @@ topics:
     type: rosgraph_msgs/msg/Clock
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "s (sim time)"
+    relayed: true
     publisher: biped_simulator
     subscribers: [every node with use_sim_time, biped_recorder]
     description: >-
@@ -60,6 +69,7 @@ topics:
     type: sensor_msgs/msg/JointState
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "position rad, velocity rad/s, effort N m"
+    relayed: true
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
     description: >-
@@ -88,6 +98,7 @@ topics:
     type: std_msgs/msg/Float64MultiArray
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "per field, see layout.dim[0].label"
+    relayed: true
     publisher: biped_simulator
     subscribers: [biped_recorder]
     description: >-
@@ -103,6 +114,7 @@ topics:
     type: visualization_msgs/msg/MarkerArray
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "m, in frame world (x forward, z up)"
+    relayed: true
     publisher: biped_simulator
     subscribers: [biped_recorder, Foxglove 3D panel]
     description: >-

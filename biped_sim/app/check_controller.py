@@ -159,12 +159,15 @@ class Lockstep:
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
         qos = node_support.qos
-        self.pub = {JOINT_STATES: self.node.create_publisher(
-                        JointState, contract.JOINT_STATES, qos(contract.JOINT_STATES), event_callbacks=node_support.NO_PUB_EVENTS),
-                    HEEL_STRIKE: self.node.create_publisher(
-                        JointState, contract.HEEL_STRIKE, qos(contract.HEEL_STRIKE), event_callbacks=node_support.NO_PUB_EVENTS),
-                    contract.CLOCK: self.node.create_publisher(
-                        Clock, contract.CLOCK, qos(contract.CLOCK), event_callbacks=node_support.NO_PUB_EVENTS)}
+
+        def writers(cls, key: str) -> list:
+            # as the simulator: the walk's own copy (our controller reads it) and the public
+            # name (a foreign controller's)
+            return [self.node.create_publisher(cls, name, qos(key), event_callbacks=node_support.NO_PUB_EVENTS)
+                    for name in dict.fromkeys((contract.own_name(key), key))]
+        self.pub = {JOINT_STATES: writers(JointState, contract.JOINT_STATES),
+                    HEEL_STRIKE: writers(JointState, contract.HEEL_STRIKE),
+                    contract.CLOCK: writers(Clock, contract.CLOCK)}
         torques: deque = deque()
         impulses: deque = deque()
         self.replies = {contract.HIP_TORQUE_CMD: torques, contract.HEEL_IMPULSE_CMD: impulses}
@@ -181,7 +184,7 @@ class Lockstep:
         from biped_sim.ros import node_support
         return node_support.spin_until(
             self.executor,
-            lambda: all(self.pub[t].get_subscription_count() >= 1
+            lambda: all(any(p.get_subscription_count() >= 1 for p in self.pub[t])
                         for t in (JOINT_STATES, HEEL_STRIKE))
             and all(s.get_publisher_count() >= 1 for s in self.subs),
             self.controls, timeout=discovery_timeout, poll=0.02)
@@ -235,7 +238,8 @@ class Lockstep:
         for topic, _ty, _log, _pub, data in iter_messages(self.bag, list(PLANT_TOPICS)):
             if self.controls:
                 break
-            self.pub[topic].publish(data)
+            for pub in self.pub[topic]:
+                pub.publish(data)
             if topic == contract.CLOCK:
                 continue
             m = deserialize_message(data, JointState)

@@ -43,6 +43,9 @@ class Topic:
     publisher: str
     description: str
     recorded: bool = True
+    #: the simulator also publishes it on :func:`internal_name` for the stack's own nodes, and
+    #: the contract's name through the public relay (``biped_sim/ros/relay.py``)
+    relayed: bool = False
 
     @property
     def publishers(self) -> tuple[str, ...]:
@@ -68,7 +71,8 @@ def topics() -> tuple[Topic, ...]:
                          durability=q["durability"], history=q["history"], depth=int(q["depth"]),
                          units=t.get("units", ""), publisher=t["publisher"],
                          description=" ".join(str(t.get("description", "")).split()),
-                         recorded=bool(t.get("recorded", True))))
+                         recorded=bool(t.get("recorded", True)),
+                         relayed=bool(t.get("relayed", False))))
     return tuple(out)
 
 
@@ -81,6 +85,27 @@ def several_publishers() -> frozenset[str]:
 def recorded_topics() -> tuple[Topic, ...]:
     """The topics the recorder stores (every topic but its own acknowledgements)."""
     return tuple(t for t in topics() if t.recorded)
+
+
+#: the hidden namespace (a ``_`` token: ``ros2 topic list`` leaves it out) of the walk's own
+#: copies of the relayed topics
+INTERNAL_NS = "_biped"
+
+
+def internal_name(name: str) -> str:
+    """The hidden name of the walk's own copy of a relayed topic: ``_biped/<name>`` for a
+    relative name (so namespaces work), ``/_biped/<name>`` for an absolute one (``/clock``)."""
+    return ("/" + INTERNAL_NS + name) if name.startswith("/") else f"{INTERNAL_NS}/{name}"
+
+
+def own_name(name: str) -> str:
+    """The name the stack's own nodes read ``name`` on: the walk's copy when it is relayed."""
+    return internal_name(name) if topic(name).relayed else name
+
+
+def relayed_topics() -> tuple[str, ...]:
+    """The topics the simulator publishes twice (its own copy and the public relay's)."""
+    return tuple(t.name for t in topics() if t.relayed)
 
 
 def topic(name: str) -> Topic:

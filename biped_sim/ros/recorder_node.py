@@ -138,8 +138,9 @@ class RecorderNode(Node):
         self.sim_s = 0.0
 
     def _subscribe(self, t) -> None:
+        # a relayed topic: the walk's own copy (_biped/...), stored under the public name
         self.subs.append((t.name, self.create_subscription(
-            node_support.msg_class(t.type), t.name, _never_called,
+            node_support.msg_class(t.type), contract.own_name(t.name), _never_called,
             node_support.qos(t.name, keep_all=True),
             raw=True, event_callbacks=node_support.NO_SUB_EVENTS)))
 
@@ -274,7 +275,7 @@ class RecorderNode(Node):
         ch = self.channels.get(topic)
         if ch is None:
             t = contract.topic(topic)
-            infos = [i for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))]
+            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(contract.own_name(topic)))
             profiles = [node_support.qos_dict(i.qos_profile) for i in infos] or [node_support.qos_dict(node_support.qos(topic))]
             type_hash = str(infos[0].topic_type_hash) if infos else ""
             ch = self.writer.add_topic(self.resolve_topic_name(topic), t.type,
@@ -304,7 +305,7 @@ class RecorderNode(Node):
         return all(self.counts.get(t, 0) >= n for t, n in pub.items())
 
     def simulator_gone(self) -> bool:
-        return self.saw_simulator and self.count_publishers(contract.JOINT_STATES) == 0
+        return self.saw_simulator and self.count_publishers(contract.own_name(contract.JOINT_STATES)) == 0
 
     def poll(self) -> bool:
         """True when the recording is complete (and then it is closed): call between spins."""
@@ -331,8 +332,8 @@ class RecorderNode(Node):
 
     def _missing(self) -> list[str]:
         missing = []
-        if self.count_publishers(contract.JOINT_STATES) == 0:
-            missing.append(f"{contract.SIMULATOR_NODE} (publishing {contract.JOINT_STATES})")
+        if self.count_publishers(contract.own_name(contract.JOINT_STATES)) == 0:
+            missing.append(f"{contract.SIMULATOR_NODE} (publishing {contract.own_name(contract.JOINT_STATES)})")
         if self.expect_controller and self.count_publishers(contract.HIP_TORQUE_CMD) == 0:
             missing.append(f"{contract.CONTROLLER_NODE} (publishing {contract.HIP_TORQUE_CMD})")
         return missing or [f"message from {contract.SIMULATOR_NODE}"]

@@ -31,6 +31,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, MultiArrayDimension
 
@@ -44,6 +45,7 @@ from biped_sim.ros.ack_window import MIN_TIMEOUT_S as ACK_MIN_TIMEOUT_S, AckWind
 from biped_sim.ros.discovery import missing_peers_message
 from biped_sim.ros.cdr_patch import ClockBytes, JointStateBytes
 from biped_sim.ros.markers import WalkerMarkers
+from biped_sim.ros.relay import PublicRelay
 
 #: the RunSettings fields (the simulator declares all of them, besides contract.SIMULATOR_FIELDS)
 RUN_FIELDS = tuple(s["name"] for s in specs(RunSettings))
@@ -52,6 +54,8 @@ DECLARED_FIELDS = contract.SIMULATOR_FIELDS + RUN_FIELDS
 #: the topics the simulator publishes
 PUBLISHED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
              contract.MARKERS, contract.DIAGNOSTICS)
+#: the published topics with a public copy for foreign readers (:mod:`biped_sim.ros.relay`)
+RELAYED = tuple(t for t in PUBLISHED if contract.topic(t).relayed)
 #: the topics under the recorder's acknowledgement window (:mod:`biped_sim.ros.ack_window`):
 #: the simulator's volatile topics and the controller's commands (counted as received)
 WINDOWED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
@@ -91,8 +95,11 @@ class SimulatorNode(Node):
         self.wait_for = [n for n in (self.declare_parameter("wait_for", [""]).value or []) if n]
         node_support.live_update_validator(self, DECLARED_FIELDS, self._apply_update)
 
-        self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type), t,
-                                              node_support.qos(t), event_callbacks=node_support.NO_PUB_EVENTS) for t in PUBLISHED}
+        # the walk's own writers (relayed topics on their hidden names), then the public relay
+        self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type),
+                                              contract.own_name(t), node_support.qos(t),
+                                              event_callbacks=node_support.NO_PUB_EVENTS) for t in PUBLISHED}
+        self.relay = PublicRelay(self, RELAYED)
         self.published = {t: 0 for t in self.pubs}
         self.window: Optional[AckWindow] = None
         if contract.RECORDER_NODE in self.wait_for:
@@ -169,10 +176,14 @@ class SimulatorNode(Node):
 
     # -- publishing --------------------------------------------------------------------
     def _pub(self, topic: str, msg) -> None:
+        """Publish on the walk's own writer, then (a relayed topic: ``msg`` is CDR bytes) queue
+        it for the public one."""
         if node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn):
             self.published[topic] += 1
             if self.window is not None:
                 self.window.count(topic)
+            if topic in RELAYED:
+                self.relay.offer(topic, msg)
 
     def _publish_failed(self, why: str) -> None:
         """A publish failed (never expected with keep_last writers): the run ends with the reason."""
@@ -202,7 +213,7 @@ class SimulatorNode(Node):
         n = len(contract.SUMMARY_FIELDS)
         msg.layout.dim = [MultiArrayDimension(label=",".join(contract.SUMMARY_FIELDS), size=n, stride=n)]
         msg.data = record.summary(self.seq.units, self.seq.params)
-        self._pub(contract.STEP_SUMMARY, msg)
+        self._pub(contract.STEP_SUMMARY, serialize_message(msg))     # bytes: also relayed
 
     def publish_status(self, level: int, state: str, message: str,
                        extra: Optional[dict[str, Any]] = None) -> None:
@@ -231,13 +242,20 @@ class SimulatorNode(Node):
             return False
         if self.window is not None and not self.window.hearing:
             return False
-        for topic, pub in self.pubs.items():
-            needed = set(self.wait_for)
-            if topic in (contract.JOINT_STATES, contract.HEEL_STRIKE):
-                needed |= commanders
-            if not node_support.matched_by(self, pub, needed):
-                return False
-        return True
+        writers = [pub for t in self.pubs for pub in self._writers(t)]
+        if not all(node_support.matched_by(self, pub, ()) for pub in writers):
+            return False
+        # each reads a relayed topic on the walk's own copy (the recorder, our controller) or on
+        # the public one (the Foxglove bridge, a foreign controller)
+        needs = {t: set(self.wait_for) | (commanders if t in (contract.JOINT_STATES, contract.HEEL_STRIKE)
+                                          else set()) for t in self.pubs}
+        return all(any(name in node_support.subscriber_names(self, pub.topic_name)
+                       for pub in self._writers(topic))
+                   for topic, names in needs.items() for name in names)
+
+    def _writers(self, topic: str) -> list:
+        """Every writer of ``topic``: the walk's own and, for a relayed topic, the public one."""
+        return [self.pubs[topic]] + ([self.relay.pubs[topic]] if topic in RELAYED else [])
 
     def _publishing_nodes(self, topic: str) -> set[str]:
         return {i.node_name for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))}
@@ -253,6 +271,7 @@ class SimulatorNode(Node):
             self.finish(OK, "done", f"walked {seq.k} steps")
             return
         ns = seq.start_step()            # the state in the step's frame, then published
+        self.relay.refresh()             # who reads the public copies, for this step
         self._pub_clock(ns)
         self._joint_state(contract.JOINT_STATES, ns, seq.state, None)
         self._markers(ns, seq.state)
@@ -430,7 +449,8 @@ class SimulatorNode(Node):
             missing.append(f"{contract.CONTROLLER_NODE} (publishing {contract.HIP_TORQUE_CMD} and "
                            f"{contract.HEEL_IMPULSE_CMD})")
         for name in self.wait_for:
-            subscribed = all(name in node_support.subscriber_names(self, t) for t in self.pubs)
+            subscribed = all(any(name in node_support.subscriber_names(self, p.topic_name)
+                                 for p in self._writers(t)) for t in self.pubs)
             if not subscribed:
                 missing.append(f"{name} (subscribing to every topic of this node)")
         if self.window is not None and not self.window.hearing:
@@ -455,7 +475,9 @@ class SimulatorNode(Node):
         counts = dict(self.published, **{contract.WALKER_PARAMETERS: self.echo.published})
         self.published[contract.DIAGNOSTICS] -= 1
         self.outcome = dict(self.seq.finish(state, message), published=counts)
-        extra = {"steps_walked": self.seq.k, "reason": message, "recorder_pauses": self.window_pauses}
+        relay = self.relay.stats()
+        extra = {"steps_walked": self.seq.k, "reason": message, "recorder_pauses": self.window_pauses,
+                 "relay_sent": relay["sent"], "relay_dropped": relay["dropped"]}
         extra.update({f"published {t}": n for t, n in counts.items()})
         self.publish_status(level, state, message, extra)
         self.succeeded = state == "done"
@@ -472,6 +494,13 @@ class SimulatorNode(Node):
 
     def _recorder_listening(self) -> bool:
         return contract.RECORDER_NODE in node_support.subscriber_names(self, contract.DIAGNOSTICS)
+
+    def destroy_node(self):
+        """End the public relay first (it sends what it has queued), then the node."""
+        why = self.relay.close()
+        if why:
+            self.get_logger().warn(why)
+        return super().destroy_node()
 
 
 def main(args=None) -> int:

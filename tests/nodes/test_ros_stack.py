@@ -298,8 +298,8 @@ def test_the_walk_waits_for_an_acknowledgement_that_the_recorder_hears(hearing):
         fake = rclpy.create_node(contract.RECORDER_NODE, context=ctx)
         nodes += [sim, ctl, fake]
         for t in PUBLISHED + (contract.HIP_TORQUE_CMD, contract.HEEL_IMPULSE_CMD):
-            fake.create_subscription(node_support.msg_class(contract.topic(t).type), t, lambda m: None,
-                                     node_support.qos(t, keep_all=True))
+            fake.create_subscription(node_support.msg_class(contract.topic(t).type), contract.own_name(t),
+                                     lambda m: None, node_support.qos(t, keep_all=True))
         ack_pub = fake.create_publisher(Int64MultiArray, contract.RECORDER_ACK,
                                         node_support.qos(contract.RECORDER_ACK))
         labels = ack_labels(ACKED)
@@ -412,3 +412,103 @@ def test_analyze_compares_each_stretch_with_the_theory_of_its_parameters(tmp_pat
     # and the two fixed points differ by far more than that: the cut matters
     assert abs(first["theory"]["x01"] - second["theory"]["x01"]) > 1e-4
     assert any("steps from" in n and "theory of the new parameters" in n for n in a.notes), a.notes
+
+
+# -- the public relay (biped_sim/ros/relay.py) ---------------------------------------------------
+class _ForeignReader:
+    """A foreign node in a context of its own, spun by a thread: raw subscriptions to the
+    public names of the relayed topics, as ``ros2 topic echo`` or a bridge would make."""
+
+    def __init__(self, domain: int):
+        import threading
+        self.ctx = node_support.init_context([], domain)
+        self.node = rclpy.create_node("foreign_echo", context=self.ctx)
+        self.got: dict[str, list[bytes]] = {t: [] for t in contract.relayed_topics()}
+        for t in contract.relayed_topics():
+            self.node.create_subscription(node_support.msg_class(contract.topic(t).type), t,
+                                          self.got[t].append, node_support.qos(t, keep_all=True),
+                                          raw=True)
+        self.ex = node_support.make_executor(self.ctx)
+        self.ex.add_node(self.node)
+        self.halt = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while not self.halt.is_set():
+            self.ex.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.halt.set()
+        self.thread.join(10.0)
+        node_support.teardown(self.ctx, [self.node], self.ex)
+
+
+def _bag_bytes(path: str, topic: str) -> list[bytes]:
+    return [bytes(d) for _t, _ty, _l, _p, d in iter_messages(path, ["/" + topic.lstrip("/")])]
+
+
+def test_a_foreign_reader_gets_the_public_copies_in_order_and_complete(tmp_path):
+    """The walk's own copies go to the recorder on ``_biped/...``; a foreign reader of the
+    public names gets the relay's copies: from its first message on, exactly the bag's messages
+    of each relayed topic, byte for byte, in order, up to the last one (the relay sends what it
+    has queued before the node goes). Domain 116."""
+    import time
+    reader = _ForeignReader(116)
+    try:
+        path = str(tmp_path / "relay.mcap")
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=40), bag=path,
+                     domain_id=116, progress=False, stop=_stop())
+        assert report.state == "done", report.message
+        want = {t: _bag_bytes(path, t) for t in contract.relayed_topics()}
+        t_end = time.monotonic() + 30
+        while any(len(reader.got[t]) < 1 or reader.got[t][-1] != want[t][-1] for t in want):
+            assert time.monotonic() < t_end, {t: len(g) for t, g in reader.got.items()}
+            time.sleep(0.02)
+        for t, got in reader.got.items():       # the bag's last len(got) messages, exactly
+            assert got == want[t][len(want[t]) - len(got):], f"{t}: {len(got)} of {len(want[t])}"
+        # (how early it matched is discovery's business: a step start at the latest)
+        assert len(reader.got[contract.STEP_SUMMARY]) >= 1
+    finally:
+        reader.close()
+
+
+def test_a_stuck_public_relay_never_holds_the_walk(tmp_path, monkeypatch):
+    """The relay's send blocks for good (a stand-in for a send into a dead reader's port): the
+    walk still walks every step, the bag holds everything, and the simulator's final status
+    counts what the full queue dropped. Domain 117."""
+    import ctypes
+    import threading
+    from biped_sim.ros import relay as relay_mod
+    gate, entered = threading.Event(), threading.Event()
+
+    def stuck(_publisher, _msg, _allocation):
+        entered.set()
+        gate.wait(60.0)
+        return 0
+    fn = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)(stuck)
+    monkeypatch.setattr(relay_mod, "rcl_publish_serialized_address",
+                        lambda: ctypes.cast(fn, ctypes.c_void_p).value)
+    reader = _ForeignReader(117)
+    try:
+        path = str(tmp_path / "stuck.mcap")
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=120), bag=path,
+                     domain_id=117, progress=False, stop=_stop())
+        assert entered.is_set(), "the relay never had anything to send"
+        assert report.state == "done", report.message
+        assert report.recorded == report.published, (report.recorded, report.published)
+        final = None
+        for _t, _ty, _l, _p, data in iter_messages(path, ["/diagnostics"]):
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.serialization import deserialize_message
+            for st in deserialize_message(bytes(data), DiagnosticArray).status:
+                if st.name == contract.SIMULATOR_NODE:
+                    final = {kv.key: kv.value for kv in st.values}
+        per_step = report.published[contract.JOINT_STATES] / 120
+        assert int(final["relay_sent"]) == 0, final
+        # everything offered but the one in the stuck send and the queue's 4096 was dropped
+        assert int(final["relay_dropped"]) > 120 * per_step - relay_mod.CAPACITY - 1, final
+        assert all(reader.got[t] == [] for t in reader.got)
+    finally:
+        gate.set()
+        reader.close()

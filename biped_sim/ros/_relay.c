@@ -1,0 +1,328 @@
+/* The public relay's sending thread (biped_sim/ros/relay.py): CDR bytes queued by the walk's
+ * thread are published by a thread of its own, which never takes the GIL.
+ *
+ * Why compiled (measured, README "A relay keeps the walk off every foreign reader"): rclpy's
+ * publish holds the GIL while Fast DDS sends, so a send stuck on a SIGKILLed reader's
+ * shared-memory port froze the walk; a Python relay thread (ctypes, GIL released for the
+ * call) removed that stall but took the GIL for every message and left the slow-reader rate
+ * where it was (73.8 % of the rate without a reader). This thread takes no GIL at all.
+ *
+ * Relay(publish_fn, capacity, gather_s=0.0, batch=False)
+ *   publish_fn  the address of rcl_publish_serialized_message (or any function of that
+ *               signature: int f(const void *publisher, const rcutils_uint8_array_t *, void *))
+ *   capacity    the queue's bound in messages; when full the oldest is dropped (keep_last)
+ *   gather_s    after a wake-up from an empty queue, wait this long so that a burst is sent
+ *               together: the reader's listener then wakes once per burst, not per message
+ *   batch       run the thread under SCHED_BATCH: its wake-ups never preempt the walk
+ * put(publisher_address, data) -> bool   queue a copy of the bytes (False once stopped)
+ * stats() -> dict                        sent, dropped, failed, queued, busy_s
+ * stop(timeout_s=1.0) -> bool            send what is queued, end the thread; False when it
+ *                                        is still inside a send after timeout_s: it then sends
+ *                                        nothing more once that send returns
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <pthread.h>
+#include <sched.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+/* rcutils_uint8_array_t (rcutils/types/uint8_array.h) and its rcutils_allocator_t */
+typedef struct { void *allocate, *deallocate, *reallocate, *zero_allocate, *state; } rc_allocator;
+typedef struct {
+    uint8_t *buffer;
+    size_t buffer_length;
+    size_t buffer_capacity;
+    rc_allocator allocator;
+} rc_uint8_array;
+typedef int (*publish_fn)(const void *publisher, const rc_uint8_array *msg, void *allocation);
+
+typedef struct { void *publisher; size_t len; uint8_t *data; } item;
+
+/* What the thread uses. It lives apart from the Python object: a Relay collected while its
+ * thread is still inside a send (a dead reader's port) leaves the state to the thread, which
+ * frees it when the send returns. */
+typedef struct {
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    item *ring;
+    size_t cap, head, count;
+    int running, idle, batch, exited;
+    int abandoned;                      /* send nothing more: a stop timed out, or no Relay */
+    int orphaned;                       /* the Relay is gone: the thread frees the state */
+    long gather_ns;
+    publish_fn fn;
+    unsigned long long sent, dropped, failed;
+    int64_t busy_since_ns;              /* CLOCK_MONOTONIC when the current send began; 0 idle */
+} relay_state;
+
+typedef struct {
+    PyObject_HEAD
+    relay_state *s;
+    pthread_t thread;
+    int started;                        /* a thread was created and not yet joined */
+} Relay;
+
+static int64_t now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static void free_state(relay_state *s) {
+    for (size_t i = 0; i < s->count; i++)
+        free(s->ring[(s->head + i) % s->cap].data);
+    free(s->ring);
+    pthread_mutex_destroy(&s->mu);
+    pthread_cond_destroy(&s->cv);
+    free(s);
+}
+
+/* called with s->mu held: wait for work; after an idle wait, gather a burst */
+static void wait_for_work(relay_state *s) {
+    if (s->count > 0 || !s->running)
+        return;
+    s->idle = 1;
+    while (s->running && s->count == 0)
+        pthread_cond_wait(&s->cv, &s->mu);
+    s->idle = 0;
+    if (s->gather_ns > 0 && s->running) {
+        struct timespec ts = {s->gather_ns / 1000000000L, s->gather_ns % 1000000000L};
+        pthread_mutex_unlock(&s->mu);
+        nanosleep(&ts, NULL);
+        pthread_mutex_lock(&s->mu);
+    }
+}
+
+static void *loop(void *arg) {
+    relay_state *s = (relay_state *)arg;
+    rc_uint8_array msg;
+    memset(&msg, 0, sizeof msg);
+    if (s->batch) {
+        struct sched_param sp = {0};
+        pthread_setschedparam(pthread_self(), SCHED_BATCH, &sp);
+    }
+    pthread_mutex_lock(&s->mu);
+    for (;;) {
+        wait_for_work(s);
+        if (s->count == 0 || s->abandoned)  /* stopped and all sent, or its writers may be gone */
+            break;
+        item it = s->ring[s->head];
+        s->head = (s->head + 1) % s->cap;
+        s->count--;
+        s->busy_since_ns = now_ns();
+        pthread_mutex_unlock(&s->mu);
+        msg.buffer = it.data;
+        msg.buffer_length = msg.buffer_capacity = it.len;
+        int rc = s->fn(it.publisher, &msg, NULL);
+        free(it.data);
+        pthread_mutex_lock(&s->mu);
+        s->busy_since_ns = 0;
+        if (rc == 0) s->sent++; else s->failed++;
+    }
+    s->exited = 1;
+    int orphaned = s->orphaned;
+    pthread_mutex_unlock(&s->mu);
+    if (orphaned)
+        free_state(s);
+    return NULL;
+}
+
+static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
+    static char *names[] = {"publish_fn", "capacity", "gather_s", "batch", NULL};
+    unsigned long long fn;
+    Py_ssize_t cap;
+    double gather = 0.0;
+    int batch = 0;
+    if (r->s) {
+        PyErr_SetString(PyExc_RuntimeError, "Relay is already initialised");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "Kn|dp", names, &fn, &cap, &gather, &batch))
+        return -1;
+    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather < 1.0)) {
+        PyErr_SetString(PyExc_ValueError, "Relay needs a publish function, capacity >= 1 and "
+                        "0 <= gather_s < 1");
+        return -1;
+    }
+    relay_state *s = calloc(1, sizeof(relay_state));
+    if (!s || !(s->ring = calloc((size_t)cap, sizeof(item)))) {
+        free(s);
+        PyErr_NoMemory();
+        return -1;
+    }
+    s->cap = (size_t)cap;
+    s->fn = (publish_fn)(uintptr_t)fn;
+    s->gather_ns = (long)(gather * 1e9);
+    s->batch = batch;
+    s->running = 1;
+    pthread_mutex_init(&s->mu, NULL);
+    pthread_cond_init(&s->cv, NULL);
+    if (pthread_create(&r->thread, NULL, loop, s) != 0) {
+        free_state(s);
+        PyErr_SetString(PyExc_OSError, "Relay: pthread_create failed");
+        return -1;
+    }
+    r->s = s;
+    r->started = 1;
+    return 0;
+}
+
+static PyObject *Relay_put(Relay *r, PyObject *const *args, Py_ssize_t n) {
+    relay_state *s = r->s;
+    if (n != 2) {
+        PyErr_SetString(PyExc_TypeError, "put(publisher_address, data) takes 2 arguments");
+        return NULL;
+    }
+    if (!s) {
+        PyErr_SetString(PyExc_RuntimeError, "Relay is not initialised");
+        return NULL;
+    }
+    void *publisher = PyLong_AsVoidPtr(args[0]);
+    if (!publisher) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "put: publisher address 0");
+        return NULL;
+    }
+    char *buf;
+    Py_ssize_t len;
+    if (PyBytes_AsStringAndSize(args[1], &buf, &len) < 0)
+        return NULL;
+    uint8_t *copy = malloc(len ? (size_t)len : 1);
+    if (!copy)
+        return PyErr_NoMemory();
+    memcpy(copy, buf, (size_t)len);
+    pthread_mutex_lock(&s->mu);
+    if (!s->running) {
+        pthread_mutex_unlock(&s->mu);
+        free(copy);
+        Py_RETURN_FALSE;
+    }
+    if (s->count == s->cap) {               /* full: drop the oldest, as a keep_last writer */
+        free(s->ring[s->head].data);
+        s->head = (s->head + 1) % s->cap;
+        s->count--;
+        s->dropped++;
+    }
+    item *slot = &s->ring[(s->head + s->count) % s->cap];
+    slot->publisher = publisher;
+    slot->len = (size_t)len;
+    slot->data = copy;
+    s->count++;
+    if (s->idle) {                          /* one wake-up per burst, none while it sends */
+        s->idle = 0;
+        pthread_cond_signal(&s->cv);
+    }
+    pthread_mutex_unlock(&s->mu);
+    Py_RETURN_TRUE;
+}
+
+static PyObject *Relay_stats(Relay *r, PyObject *unused) {
+    relay_state *s = r->s;
+    if (!s)
+        return Py_BuildValue("{sisisisisd}", "sent", 0, "dropped", 0, "failed", 0, "queued", 0,
+                             "busy_s", 0.0);
+    pthread_mutex_lock(&s->mu);
+    unsigned long long sent = s->sent, dropped = s->dropped, failed = s->failed;
+    Py_ssize_t queued = (Py_ssize_t)s->count;
+    int64_t busy = s->busy_since_ns;
+    pthread_mutex_unlock(&s->mu);
+    double busy_s = busy ? (double)(now_ns() - busy) / 1e9 : 0.0;
+    return Py_BuildValue("{sKsKsKsnsd}", "sent", sent, "dropped", dropped, "failed", failed,
+                         "queued", queued, "busy_s", busy_s);
+}
+
+static PyObject *Relay_stop(Relay *r, PyObject *args) {
+    double timeout = 1.0;
+    if (!PyArg_ParseTuple(args, "|d", &timeout))
+        return NULL;
+    if (!r->started)
+        Py_RETURN_TRUE;
+    relay_state *s = r->s;
+    pthread_mutex_lock(&s->mu);
+    s->running = 0;
+    pthread_cond_signal(&s->cv);
+    pthread_mutex_unlock(&s->mu);
+    int joined;
+    Py_BEGIN_ALLOW_THREADS
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    long long ns = (long long)ts.tv_nsec + (long long)(timeout > 0 ? timeout * 1e9 : 0);
+    ts.tv_sec += (time_t)(ns / 1000000000LL);
+    ts.tv_nsec = (long)(ns % 1000000000LL);
+    joined = pthread_timedjoin_np(r->thread, NULL, &ts) == 0;
+    Py_END_ALLOW_THREADS
+    if (joined) {
+        r->started = 0;
+    } else {        /* still inside a send: after it, nothing more (the writers may go) */
+        pthread_mutex_lock(&s->mu);
+        s->abandoned = 1;
+        pthread_mutex_unlock(&s->mu);
+    }
+    return PyBool_FromLong(joined);
+}
+
+static void Relay_dealloc(Relay *r) {
+    relay_state *s = r->s;
+    if (s && r->started) {      /* a thread that was never joined: stop it, hand it the state */
+        pthread_mutex_lock(&s->mu);
+        s->orphaned = s->abandoned = 1;
+        s->running = 0;
+        pthread_cond_signal(&s->cv);
+        int exited = s->exited;
+        pthread_mutex_unlock(&s->mu);
+        if (exited) {
+            pthread_join(r->thread, NULL);
+            free_state(s);
+        } else {
+            pthread_detach(r->thread);      /* it frees the state when its send returns */
+        }
+    } else if (s) {
+        free_state(s);
+    }
+    Py_TYPE(r)->tp_free((PyObject *)r);
+}
+
+static PyMethodDef Relay_methods[] = {
+    {"put", (PyCFunction)(void (*)(void))Relay_put, METH_FASTCALL,
+     "put(publisher_address, data): queue a copy of the CDR bytes; False once stopped"},
+    {"stats", (PyCFunction)Relay_stats, METH_NOARGS,
+     "stats(): sent, dropped (queue full), failed (rcl error), queued, busy_s (current send)"},
+    {"stop", (PyCFunction)Relay_stop, METH_VARARGS,
+     "stop(timeout_s=1.0): send what is queued, end the thread; False when still sending"},
+    {NULL, NULL, 0, NULL}
+};
+
+static PyTypeObject RelayType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "biped_sim.ros._relay.Relay",
+    .tp_doc = "A thread that publishes queued CDR bytes without the GIL.",
+    .tp_basicsize = sizeof(Relay),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Relay_init,
+    .tp_dealloc = (destructor)Relay_dealloc,
+    .tp_methods = Relay_methods,
+};
+
+static struct PyModuleDef relay_module = {
+    PyModuleDef_HEAD_INIT, "_relay", "The public relay's sending thread (see relay.py).", -1,
+    NULL, NULL, NULL, NULL, NULL
+};
+
+PyMODINIT_FUNC PyInit__relay(void) {
+    if (PyType_Ready(&RelayType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&relay_module);
+    if (!m)
+        return NULL;
+    Py_INCREF(&RelayType);
+    if (PyModule_AddObject(m, "Relay", (PyObject *)&RelayType) < 0) {
+        Py_DECREF(&RelayType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,146 @@
+"""The public relay's sending thread (``biped_sim/ros/_relay.c``), driven through a stand-in for
+``rcl_publish_serialized_message`` (a ctypes callback with its signature) that records what it is
+given and can be made to block, as a send to a dead reader's port does."""
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import pytest
+
+from biped_sim.ros import relay as relay_mod
+
+_relay = relay_mod._load()
+
+
+class _Uint8Array(ctypes.Structure):        # rcutils_uint8_array_t
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", ctypes.c_void_p * 5)]
+
+
+_PUBLISH = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
+                            ctypes.c_void_p)
+
+
+class Sink:
+    """What the relay 'publishes': (publisher address, bytes) in order; ``gate`` holds sends."""
+
+    def __init__(self, rc: int = 0, blocked: bool = False):
+        self.got: list[tuple[int, bytes]] = []
+        self.rc = rc
+        self.gate = threading.Event()
+        self.entered = threading.Event()
+        if not blocked:
+            self.gate.set()
+        self._fn = _PUBLISH(self._publish)
+
+    def _publish(self, publisher, msg, _allocation) -> int:
+        self.entered.set()
+        self.gate.wait(30.0)
+        m = msg.contents
+        self.got.append((publisher, ctypes.string_at(m.buffer, m.buffer_length)))
+        return self.rc
+
+    @property
+    def address(self) -> int:
+        return ctypes.cast(self._fn, ctypes.c_void_p).value
+
+
+def test_every_message_in_order_with_identical_bytes():
+    sink = Sink()
+    r = _relay.Relay(sink.address, 5000, relay_mod.GATHER_S, True)
+    sent = [(1 + i % 2, bytes([i % 256]) * (i % 97) + i.to_bytes(4, "little")) for i in range(3000)]
+    for pub, data in sent:
+        assert r.put(pub, data) is True
+    assert r.stop(10.0) is True                   # stop sends what is queued first
+    assert sink.got == sent
+    st = r.stats()
+    assert (st["sent"], st["dropped"], st["failed"], st["queued"]) == (3000, 0, 0, 0), st
+
+
+def test_a_blocked_send_never_blocks_put_and_a_full_queue_drops_the_oldest():
+    sink = Sink(blocked=True)
+    r = _relay.Relay(sink.address, 3)
+    r.put(7, b"m0")
+    assert sink.entered.wait(10.0), "the relay thread never began the send"
+    for i in range(1, 6):                         # the thread is stuck in m0's send
+        assert r.put(7, f"m{i}".encode()) is True
+    st = r.stats()
+    assert (st["queued"], st["dropped"]) == (3, 2), st       # m1, m2 dropped: keep the last 3
+    assert st["busy_s"] > 0.0, st
+    sink.gate.set()
+    assert r.stop(10.0) is True                   # sends what is queued first
+    assert [d for _, d in sink.got] == [b"m0", b"m3", b"m4", b"m5"]
+    assert r.put(7, b"late") is False             # stopped: nothing more is queued
+
+
+def test_a_stop_that_times_out_in_a_send_abandons_the_rest():
+    """The writers of a relay whose stop timed out may be destroyed next: once the stuck
+    send returns, the thread sends nothing more (the queue is dropped, not sent)."""
+    sink = Sink(blocked=True)
+    r = _relay.Relay(sink.address, 10)
+    r.put(7, b"m0")
+    assert sink.entered.wait(10.0), "the relay thread never began the send"
+    r.put(7, b"m1")
+    assert r.stop(0.05) is False                  # still inside m0's send
+    sink.gate.set()
+    assert r.stop(10.0) is True
+    assert [d for _, d in sink.got] == [b"m0"]
+
+
+def test_a_relay_collected_while_its_thread_is_stuck_leaves_it_its_state():
+    """Dropping the last reference while the thread is inside a send must not free what the
+    thread uses: it finishes the send, sends nothing more, and frees the state itself."""
+    import gc
+    import os
+    import time
+    sink = Sink(blocked=True)
+    threads = lambda: len(os.listdir("/proc/self/task"))      # noqa: E731
+    before = threads()
+    r = _relay.Relay(sink.address, 10)
+    r.put(7, b"m0")
+    r.put(7, b"m1")
+    assert sink.entered.wait(10.0), "the relay thread never began the send"
+    del r
+    gc.collect()
+    sink.gate.set()
+    t_end = time.monotonic() + 30
+    while threads() > before:       # the relay's thread ends once m0's send returns
+        assert time.monotonic() < t_end, "the orphaned relay thread never ended"
+        time.sleep(0.01)
+    assert [d for _, d in sink.got] == [b"m0"]
+
+
+def test_a_refused_publish_is_counted_as_failed():
+    sink = Sink(rc=1)
+    r = _relay.Relay(sink.address, 10)
+    r.put(3, b"x")
+    r.put(3, b"y")
+    assert r.stop(10.0) is True
+    st = r.stats()
+    assert (st["sent"], st["failed"]) == (0, 2), st
+
+
+@pytest.mark.parametrize("args", [(0, 10), (1, 0), (1, 10, -0.1), (1, 10, 1.0)])
+def test_bad_construction_is_refused(args):
+    with pytest.raises(ValueError, match="publish function, capacity >= 1"):
+        _relay.Relay(*args)
+
+
+def test_put_takes_an_address_and_bytes():
+    sink = Sink()
+    r = _relay.Relay(sink.address, 4)
+    with pytest.raises(TypeError):
+        r.put(1, "text")
+    with pytest.raises(ValueError, match="address 0"):
+        r.put(0, b"x")
+    with pytest.raises(TypeError, match="2 arguments"):
+        r.put(1)
+    assert r.stop(10.0) is True
+    assert sink.got == []
+
+
+def test_rcl_publish_serialized_is_found_in_the_loaded_librcl():
+    import rclpy  # noqa: F401  (loads librcl.so)
+    from rclpy.impl.implementation_singleton import rclpy_implementation  # noqa: F401
+    assert relay_mod.rcl_publish_serialized_address() > 0
