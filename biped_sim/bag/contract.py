@@ -200,6 +200,8 @@ CONTROLLER_NODE = "biped_controller"
 RECORDER_NODE = "biped_recorder"
 #: the Foxglove live view (biped_sim.ros.foxglove_bridge): not one of the walk's nodes
 FOXGLOVE_NODE = "biped_foxglove"
+#: the node of the simulator's public relay (a participant of its own: biped_sim/ros/relay.py)
+RELAY_NODE = "biped_simulator_public"
 #: its default WebSocket address (Foxglove's usual port; loopback unless asked)
 FOXGLOVE_HOST, FOXGLOVE_PORT = "127.0.0.1", 8765
 #: the live view's own channel (not a ROS topic, not recorded): foxglove.FrameTransform world ->

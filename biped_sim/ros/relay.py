@@ -11,7 +11,10 @@ rclpy's ``publish`` holds the GIL meanwhile. So every topic marked ``relayed`` i
 - the walk's own, on the hidden name ``_biped/<topic>``, published by the walk's thread, read by
   the stack's nodes only (the recorder, under the acknowledgement window, and the controller);
 - the public one, on the contract's name, published by a C thread (``_relay.c``) that takes no
-  GIL: the walk's thread only queues the message's CDR bytes. The thread sends in bursts (it
+  GIL: the walk's thread only queues the message's CDR bytes. Its writers belong to a node
+  (``biped_simulator_public``) on a context, and so a DDS participant, of their own: a send that
+  crawls through a dead reader's shared-memory port then holds only that participant's
+  transport, never the one the walk's own writers send to the recorder and the controller by. The thread sends in bursts (it
   waits :data:`GATHER_S` after a wake-up) under ``SCHED_BATCH``, so neither it nor the readers it
   wakes preempt the walk for every message. Its queue holds :data:`CAPACITY` messages; when a
   stuck send lets it fill, the oldest is dropped, as a keep_last writer drops for a reader that
@@ -60,18 +63,26 @@ def rcl_publish_serialized_address() -> int:
 
 
 class PublicRelay:
-    """The public writers of ``topics`` on ``node`` and the thread that feeds them."""
+    """The public writers of ``topics`` beside ``node`` (same domain and namespace, a context
+    of their own) and the thread that feeds them."""
 
     def __init__(self, node, topics: Iterable[str], *, capacity: int = CAPACITY,
                  gather_s: float = GATHER_S):
-        self._node = node
-        self.pubs = {t: node.create_publisher(node_support.msg_class(contract.topic(t).type), t,
-                                              node_support.qos(t),
-                                              event_callbacks=node_support.NO_PUB_EVENTS)
-                     for t in topics}
-        self._address = {t: p.handle.pointer for t, p in self.pubs.items()}
+        import rclpy
+        self._ctx = node_support.init_context([], node.context.get_domain_id())
+        try:
+            self.node = rclpy.create_node(contract.RELAY_NODE, namespace=node.get_namespace(),
+                                          context=self._ctx, enable_rosout=False,
+                                          start_parameter_services=False)
+            self.pubs = {t: self.node.create_publisher(
+                             node_support.msg_class(contract.topic(t).type), t, node_support.qos(t),
+                             event_callbacks=node_support.NO_PUB_EVENTS) for t in topics}
+            self._address = {t: p.handle.pointer for t, p in self.pubs.items()}
+            self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True)
+        except BaseException:
+            node_support.teardown(self._ctx, [getattr(self, "node", None)])
+            raise
         self._live: dict[str, bool] = dict.fromkeys(self.pubs, False)
-        self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True)
         self._put = self._thread.put
         self.closed = False
 
@@ -90,18 +101,15 @@ class PublicRelay:
         return self._thread.stats()
 
     def close(self, timeout: float = CLOSE_TIMEOUT_S) -> Optional[str]:
-        """Send what is queued and end the thread. A thread still inside a send after
-        ``timeout`` (a dead reader's port) keeps its writers: they are taken off the node, so
-        that destroying the node never frees a writer under it. Returns why, or None."""
+        """Send what is queued, end the thread, then its node and context. A thread still
+        inside a send after ``timeout`` (a dead reader's port) keeps its writers and their
+        participant (never freed under it: they go with the process). Returns why, or None."""
         if self.closed:
             return None
         self.closed = True
         if self._thread.stop(timeout):
+            node_support.teardown(self._ctx, [self.node])
             return None
-        publishers = getattr(self._node, "_publishers", [])
-        for p in self.pubs.values():
-            if p in publishers:
-                publishers.remove(p)
         return (f"the public relay was still inside a send after {timeout:g} s (a foreign "
                 f"reader's port, most likely a dead one); its {len(self.pubs)} writers are left "
                 "to the process's exit")

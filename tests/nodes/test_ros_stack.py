@@ -454,13 +454,17 @@ def test_a_foreign_reader_gets_the_public_copies_in_order_and_complete(tmp_path)
     of each relayed topic, byte for byte, in order, up to the last one (the relay sends what it
     has queued before the node goes). Domain 116."""
     import time
+    from biped_sim.ros.relay import CAPACITY
     reader = _ForeignReader(116)
     try:
         path = str(tmp_path / "relay.mcap")
-        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=40), bag=path,
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=25), bag=path,
                      domain_id=116, progress=False, stop=_stop())
         assert report.state == "done", report.message
         want = {t: _bag_bytes(path, t) for t in contract.relayed_topics()}
+        # fewer relayed messages than the relay's queue holds: however late its thread runs
+        # (a loaded machine), it cannot have dropped one
+        assert sum(map(len, want.values())) < CAPACITY, {t: len(w) for t, w in want.items()}
         t_end = time.monotonic() + 30
         while any(len(reader.got[t]) < 1 or reader.got[t][-1] != want[t][-1] for t in want):
             assert time.monotonic() < t_end, {t: len(g) for t, g in reader.got.items()}
