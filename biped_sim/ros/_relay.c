@@ -16,6 +16,7 @@
  *   batch       run the thread under SCHED_BATCH: its wake-ups never preempt the walk
  * put(publisher_address, data) -> bool   queue a copy of the bytes (False once stopped)
  * stats() -> dict                        sent, dropped, failed, queued, busy_s
+ * live_threads() -> int                  relay threads still running in the process
  * stop(timeout_s=1.0) -> bool            send what is queued, end the thread; False when it
  *                                        is still inside a send after timeout_s: it then sends
  *                                        nothing more once that send returns
@@ -24,6 +25,7 @@
 #include <Python.h>
 #include <pthread.h>
 #include <sched.h>
+#include <signal.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -63,7 +65,10 @@ typedef struct {
     relay_state *s;
     pthread_t thread;
     int started;                        /* a thread was created and not yet joined */
+    int joining;                        /* a stop() is waiting for it (one at a time) */
 } Relay;
+
+static int live_threads = 0;            /* relay threads running in the process (atomic) */
 
 static int64_t now_ns(void) {
     struct timespec ts;
@@ -100,6 +105,9 @@ static void *loop(void *arg) {
     relay_state *s = (relay_state *)arg;
     rc_uint8_array msg;
     memset(&msg, 0, sizeof msg);
+    sigset_t all;                       /* signals go to the Python threads, never here */
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, NULL);
     if (s->batch) {
         struct sched_param sp = {0};
         pthread_setschedparam(pthread_self(), SCHED_BATCH, &sp);
@@ -127,6 +135,7 @@ static void *loop(void *arg) {
     pthread_mutex_unlock(&s->mu);
     if (orphaned)
         free_state(s);
+    __atomic_sub_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
     return NULL;
 }
 
@@ -160,7 +169,9 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     s->running = 1;
     pthread_mutex_init(&s->mu, NULL);
     pthread_cond_init(&s->cv, NULL);
+    __atomic_add_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
     if (pthread_create(&r->thread, NULL, loop, s) != 0) {
+        __atomic_sub_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
         free_state(s);
         PyErr_SetString(PyExc_OSError, "Relay: pthread_create failed");
         return -1;
@@ -240,6 +251,13 @@ static PyObject *Relay_stop(Relay *r, PyObject *args) {
         return NULL;
     if (!r->started)
         Py_RETURN_TRUE;
+    if (r->joining)                     /* another thread is in stop(): never join twice */
+        Py_RETURN_FALSE;
+    if (!(timeout >= 0.0))
+        timeout = 0.0;
+    if (timeout > 3600.0)
+        timeout = 3600.0;
+    r->joining = 1;
     relay_state *s = r->s;
     pthread_mutex_lock(&s->mu);
     s->running = 0;
@@ -249,11 +267,12 @@ static PyObject *Relay_stop(Relay *r, PyObject *args) {
     Py_BEGIN_ALLOW_THREADS
     struct timespec ts;
     clock_gettime(CLOCK_REALTIME, &ts);
-    long long ns = (long long)ts.tv_nsec + (long long)(timeout > 0 ? timeout * 1e9 : 0);
+    long long ns = (long long)ts.tv_nsec + (long long)(timeout * 1e9);
     ts.tv_sec += (time_t)(ns / 1000000000LL);
     ts.tv_nsec = (long)(ns % 1000000000LL);
     joined = pthread_timedjoin_np(r->thread, NULL, &ts) == 0;
     Py_END_ALLOW_THREADS
+    r->joining = 0;
     if (joined) {
         r->started = 0;
     } else {        /* still inside a send: after it, nothing more (the writers may go) */
@@ -307,9 +326,19 @@ static PyTypeObject RelayType = {
     .tp_methods = Relay_methods,
 };
 
+static PyObject *relay_live_threads(PyObject *mod, PyObject *unused) {
+    return PyLong_FromLong(__atomic_load_n(&live_threads, __ATOMIC_SEQ_CST));
+}
+
+static PyMethodDef module_methods[] = {
+    {"live_threads", relay_live_threads, METH_NOARGS,
+     "live_threads(): relay threads still running in the process (a stuck one included)"},
+    {NULL, NULL, 0, NULL}
+};
+
 static struct PyModuleDef relay_module = {
     PyModuleDef_HEAD_INIT, "_relay", "The public relay's sending thread (see relay.py).", -1,
-    NULL, NULL, NULL, NULL, NULL
+    module_methods, NULL, NULL, NULL, NULL
 };
 
 PyMODINIT_FUNC PyInit__relay(void) {

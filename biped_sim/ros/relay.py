@@ -74,9 +74,11 @@ class PublicRelay:
             self.node = rclpy.create_node(contract.RELAY_NODE, namespace=node.get_namespace(),
                                           context=self._ctx, enable_rosout=False,
                                           start_parameter_services=False)
+            # the name as the walk's node resolves it: its namespace and remaps apply
             self.pubs = {t: self.node.create_publisher(
-                             node_support.msg_class(contract.topic(t).type), t, node_support.qos(t),
-                             event_callbacks=node_support.NO_PUB_EVENTS) for t in topics}
+                             node_support.msg_class(contract.topic(t).type), node.resolve_topic_name(t),
+                             node_support.qos(t), event_callbacks=node_support.NO_PUB_EVENTS)
+                         for t in topics}
             self._address = {t: p.handle.pointer for t, p in self.pubs.items()}
             self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True)
         except BaseException:
@@ -110,6 +112,10 @@ class PublicRelay:
         if self._thread.stop(timeout):
             node_support.teardown(self._ctx, [self.node])
             return None
+        # never freed, not even at the interpreter's exit: rclpy would fini the publisher (and
+        # the participant) under the thread still inside rcl_publish_serialized_message
+        for obj in (self._ctx, self.node, *self.pubs.values()):
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
         return (f"the public relay was still inside a send after {timeout:g} s (a foreign "
                 f"reader's port, most likely a dead one); its {len(self.pubs)} writers are left "
                 "to the process's exit")

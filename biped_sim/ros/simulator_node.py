@@ -100,6 +100,14 @@ class SimulatorNode(Node):
                                               contract.own_name(t), node_support.qos(t),
                                               event_callbacks=node_support.NO_PUB_EVENTS) for t in PUBLISHED}
         self.relay = PublicRelay(self, RELAYED)
+        try:
+            self._init_rest(settings, values, params)
+        except BaseException:
+            self.relay.close()              # its participant and thread, not left behind
+            raise
+
+    def _init_rest(self, settings: RunSettings, values: dict, params) -> None:
+        """The rest of the node (after the public relay, which a failure here closes)."""
         self.published = {t: 0 for t in self.pubs}
         self.window: Optional[AckWindow] = None
         if contract.RECORDER_NODE in self.wait_for:
@@ -242,15 +250,15 @@ class SimulatorNode(Node):
             return False
         if self.window is not None and not self.window.hearing:
             return False
-        writers = [pub for t in self.pubs for pub in self._writers(t)]
-        if not all(node_support.matched_by(self, pub, ()) for pub in writers):
+        if not all(node_support.matched_by(self, pub, ()) for pub in self.pubs.values()):
             return False
         # each reads a relayed topic on the walk's own copy (the recorder, our controller) or on
-        # the public one (the Foxglove bridge, a foreign controller)
+        # the public one (the Foxglove bridge, a foreign controller); a public writer is not
+        # held to every reader the graph shows (a foreign one must not hold step 0)
         needs = {t: set(self.wait_for) | (commanders if t in (contract.JOINT_STATES, contract.HEEL_STRIKE)
                                           else set()) for t in self.pubs}
         return all(any(name in node_support.subscriber_names(self, pub.topic_name)
-                       for pub in self._writers(topic))
+                       and pub.get_subscription_count() >= 1 for pub in self._writers(topic))
                    for topic, names in needs.items() for name in names)
 
     def _writers(self, topic: str) -> list:

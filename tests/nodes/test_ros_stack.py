@@ -458,8 +458,10 @@ def test_a_foreign_reader_gets_the_public_copies_in_order_and_complete(tmp_path)
     reader = _ForeignReader(116)
     try:
         path = str(tmp_path / "relay.mcap")
-        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=25), bag=path,
-                     domain_id=116, progress=False, stop=_stop())
+        # paced (real-time factor 10, about 3 s): the reader's listener keeps up on a loaded
+        # machine, so no sample can leave the writer's keep_last history unacknowledged
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=25, real_time_factor=10.0),
+                     bag=path, domain_id=116, progress=False, stop=_stop())
         assert report.state == "done", report.message
         want = {t: _bag_bytes(path, t) for t in contract.relayed_topics()}
         # fewer relayed messages than the relay's queue holds: however late its thread runs
@@ -480,7 +482,8 @@ def test_a_foreign_reader_gets_the_public_copies_in_order_and_complete(tmp_path)
 def test_a_stuck_public_relay_never_holds_the_walk(tmp_path, monkeypatch):
     """The relay's send blocks for good (a stand-in for a send into a dead reader's port): the
     walk still walks every step, the bag holds everything, and the simulator's final status
-    counts what the full queue dropped. Domain 117."""
+    counts what the full queue dropped. Every public writer counts as read (no foreign reader
+    needed, none to discover in time). Domain 117."""
     import ctypes
     import threading
     from biped_sim.ros import relay as relay_mod
@@ -493,7 +496,8 @@ def test_a_stuck_public_relay_never_holds_the_walk(tmp_path, monkeypatch):
     fn = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)(stuck)
     monkeypatch.setattr(relay_mod, "rcl_publish_serialized_address",
                         lambda: ctypes.cast(fn, ctypes.c_void_p).value)
-    reader = _ForeignReader(117)
+    monkeypatch.setattr(relay_mod.PublicRelay, "refresh",
+                        lambda self: self._live.update(dict.fromkeys(self._live, True)))
     try:
         path = str(tmp_path / "stuck.mcap")
         report = run(WalkerParams(torque_law="exact"), RunSettings(steps=120), bag=path,
@@ -512,7 +516,5 @@ def test_a_stuck_public_relay_never_holds_the_walk(tmp_path, monkeypatch):
         assert int(final["relay_sent"]) == 0, final
         # everything offered but the one in the stuck send and the queue's 4096 was dropped
         assert int(final["relay_dropped"]) > 120 * per_step - relay_mod.CAPACITY - 1, final
-        assert all(reader.got[t] == [] for t in reader.got)
     finally:
         gate.set()
-        reader.close()

@@ -92,12 +92,11 @@ def test_a_relay_collected_while_its_thread_is_stuck_leaves_it_its_state():
     """Dropping the last reference while the thread is inside a send must not free what the
     thread uses: it finishes the send, sends nothing more, and frees the state itself."""
     import gc
-    import os
     import time
     sink = Sink(blocked=True)
-    threads = lambda: len(os.listdir("/proc/self/task"))      # noqa: E731
-    before = threads()
+    before = _relay.live_threads()
     r = _relay.Relay(sink.address, 10)
+    assert _relay.live_threads() == before + 1
     r.put(7, b"m0")
     r.put(7, b"m1")
     assert sink.entered.wait(10.0), "the relay thread never began the send"
@@ -105,7 +104,7 @@ def test_a_relay_collected_while_its_thread_is_stuck_leaves_it_its_state():
     gc.collect()
     sink.gate.set()
     t_end = time.monotonic() + 30
-    while threads() > before:       # the relay's thread ends once m0's send returns
+    while _relay.live_threads() > before:     # it ends once m0's send returns
         assert time.monotonic() < t_end, "the orphaned relay thread never ended"
         time.sleep(0.01)
     assert [d for _, d in sink.got] == [b"m0"]
