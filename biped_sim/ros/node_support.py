@@ -41,6 +41,10 @@ NO_PUB_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 NO_SUB_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
+class SetupError(Exception):
+    """The installation is incomplete (e.g. the relay's C file not built): one line, exit 1."""
+
+
 class ParamError(Exception):
     """A bad ROS parameter (override, params file or live update): one line for the user."""
 
@@ -718,6 +722,9 @@ def run_node(make_node: Callable[[Any], Any], argv: Optional[Sequence[str]], pro
         except (ParamError, ParameterException) as exc:
             sys.stderr.write(f"{prog}: error: {str(exc).splitlines()[0]}\n")
             code = 2
+            return code
+        except SetupError as exc:
+            sys.stderr.write(f"{prog}: error: {exc}\n")
             return code
         executor = make_executor(ctx)
         executor.add_node(node)

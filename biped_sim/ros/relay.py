@@ -47,8 +47,8 @@ def _load():
     try:
         from biped_sim.ros import _relay
     except ImportError as exc:
-        raise ImportError(f"biped_sim/ros/_relay.c is not built ({exc}): run `make venv` (or "
-                          "`pip install -e .`), which compiles it") from None
+        raise node_support.SetupError(f"biped_sim/ros/_relay.c is not built ({exc}): run `make "
+                                      "venv` (or `pip install -e .`), which compiles it") from None
     return _relay
 
 

@@ -143,3 +143,15 @@ def test_rcl_publish_serialized_is_found_in_the_loaded_librcl():
     import rclpy  # noqa: F401  (loads librcl.so)
     from rclpy.impl.implementation_singleton import rclpy_implementation  # noqa: F401
     assert relay_mod.rcl_publish_serialized_address() > 0
+
+
+def test_an_unbuilt_relay_is_one_clear_error(monkeypatch):
+    """Without the compiled module (no `make venv`): SetupError naming the fix, which the
+    console scripts and `biped-walk` print as one line (exit 1), not an ImportError."""
+    import sys
+    from biped_sim.ros import node_support
+    import biped_sim.ros
+    monkeypatch.setitem(sys.modules, "biped_sim.ros._relay", None)     # import fails
+    monkeypatch.delattr(biped_sim.ros, "_relay", raising=False)
+    with pytest.raises(node_support.SetupError, match=r"_relay.c is not built .*run `make venv`"):
+        relay_mod._load()

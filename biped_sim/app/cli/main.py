@@ -67,6 +67,10 @@ def main(argv: Optional[Sequence[str]] = None, console: bool = False) -> int:
     try:
         return command_modules((args.command,))[0].main(args)
     except Exception as exc:
+        support = sys.modules.get("biped_sim.ros.node_support")
+        if support is not None and isinstance(exc, support.SetupError):
+            sys.stderr.write(f"biped-walk {args.command}: error: {exc}\n")
+            return 1
         # StepInfeasible only if its module is loaded (a command that raised it had loaded it):
         # any other exception must not pay numba's import on its way out
         hybrid = sys.modules.get("biped_sim.model.hybrid")
