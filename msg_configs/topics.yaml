@@ -36,9 +36,10 @@
 # copy, on the hidden name _biped/<topic> (/_biped/clock for /clock), is published by the walk's
 # thread and read only by the stack's nodes (the recorder, which stores it under the public
 # name, and the controller). The public name is published by the relay's thread, which takes no
-# GIL, from a node (biped_simulator_public) and DDS participant of its own (biped_sim/ros/relay.py),
-# so a foreign reader that is slow or dies costs that thread, not the walk; it gets every message unless a stuck send fills the relay's queue (4096 messages),
-# and then loses the oldest, as from any keep_last writer.
+# GIL, from a node (biped_simulator_public) and DDS participant of its own
+# (biped_sim/ros/relay.py), so a foreign reader that is slow or dies costs that thread, not the
+# walk; it gets every message unless a stuck send fills the relay's queue (relay.CAPACITY), and
+# then loses the oldest, as from any keep_last writer.
 # `depth` is also the depth a keep_last reader of the topic should use. `recorded: false` marks the
 # one control topic the recorder does not store (its own acknowledgements).
 topics:

@@ -1,8 +1,8 @@
 /* The public relay's sending thread (biped_sim/ros/relay.py): CDR bytes queued by the walk's
  * thread are published by a thread of its own, which never takes the GIL.
  *
- * Why compiled (measured, README "A relay keeps the walk off every foreign reader"): rclpy's
- * publish holds the GIL while Fast DDS sends, so a send stuck on a SIGKILLed reader's
+ * Why compiled (measured, README "The public relay keeps every foreign reader off the walk's
+ * thread"): rclpy's publish holds the GIL while Fast DDS sends, so a send stuck on a SIGKILLed reader's
  * shared-memory port froze the walk; a Python relay thread (ctypes, GIL released for the
  * call) removed that stall but took the GIL for every message and left the slow-reader rate
  * where it was (73.8 % of the rate without a reader). This thread takes no GIL at all.

@@ -2,7 +2,8 @@
 
 A foreign reader (``ros2 topic echo``, a visualisation bridge, a user's logger) that is slow or
 is SIGKILLed costs the writer that serves it, in the thread that publishes. Measured on the
-single-writer design (README "A relay keeps the walk off every foreign reader"): a reader
+single-writer design (README "The public relay keeps every foreign reader off the walk's
+thread"): a reader
 sleeping 20 ms per message cut the walk to 73 % of its rate, and a SIGKILLed one stalled it for
 10 s or more per send, because Fast DDS blocks in the dead reader's shared-memory port and
 rclpy's ``publish`` holds the GIL meanwhile. So every topic marked ``relayed`` in
@@ -14,8 +15,8 @@ rclpy's ``publish`` holds the GIL meanwhile. So every topic marked ``relayed`` i
   GIL: the walk's thread only queues the message's CDR bytes. Its writers belong to a node
   (``biped_simulator_public``) on a context, and so a DDS participant, of their own: a send that
   crawls through a dead reader's shared-memory port then holds only that participant's
-  transport, never the one the walk's own writers send to the recorder and the controller by. The thread sends in bursts (it
-  waits :data:`GATHER_S` after a wake-up) under ``SCHED_BATCH``, so neither it nor the readers it
+  transport, never the one the walk's own writers send to the recorder and the controller by.
+  The thread sends in bursts (it waits :data:`GATHER_S` after a wake-up) under ``SCHED_BATCH``, so neither it nor the readers it
   wakes preempt the walk for every message. Its queue holds :data:`CAPACITY` messages; when a
   stuck send lets it fill, the oldest is dropped, as a keep_last writer drops for a reader that
   does not keep up (counted, in the simulator's final status).

@@ -55,7 +55,7 @@ DECLARED_FIELDS = contract.SIMULATOR_FIELDS + RUN_FIELDS
 PUBLISHED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
              contract.MARKERS, contract.DIAGNOSTICS)
 #: the published topics with a public copy for foreign readers (:mod:`biped_sim.ros.relay`)
-RELAYED = tuple(t for t in PUBLISHED if contract.topic(t).relayed)
+RELAYED = contract.relayed_topics()
 #: the topics under the recorder's acknowledgement window (:mod:`biped_sim.ros.ack_window`):
 #: the simulator's volatile topics and the controller's commands (counted as received)
 WINDOWED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
@@ -95,19 +95,10 @@ class SimulatorNode(Node):
         self.wait_for = [n for n in (self.declare_parameter("wait_for", [""]).value or []) if n]
         node_support.live_update_validator(self, DECLARED_FIELDS, self._apply_update)
 
-        # the walk's own writers (relayed topics on their hidden names), then the public relay
+        # the walk's own writers (relayed topics on their hidden names; the public relay below)
         self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type),
                                               contract.own_name(t), node_support.qos(t),
                                               event_callbacks=node_support.NO_PUB_EVENTS) for t in PUBLISHED}
-        self.relay = PublicRelay(self, RELAYED)
-        try:
-            self._init_rest(settings, values, params)
-        except BaseException:
-            self.relay.close()              # its participant and thread, not left behind
-            raise
-
-    def _init_rest(self, settings: RunSettings, values: dict, params) -> None:
-        """The rest of the node (after the public relay, which a failure here closes)."""
         self.published = {t: 0 for t in self.pubs}
         self.window: Optional[AckWindow] = None
         if contract.RECORDER_NODE in self.wait_for:
@@ -141,6 +132,8 @@ class SimulatorNode(Node):
         self.clock_bytes = ClockBytes()
         self.clock_ns = 0
         self.walker_markers = WalkerMarkers()
+        # last of what can fail: a failure above leaves no relay participant or thread behind
+        self.relay = PublicRelay(self, RELAYED)
         self.publish_status(OK, "waiting", "waiting for the controller"
                             + (f" and {', '.join(self.wait_for)}" if self.wait_for else ""))
         self.echo.all(values, self._publish_failed)
@@ -505,7 +498,8 @@ class SimulatorNode(Node):
 
     def destroy_node(self):
         """End the public relay first (it sends what it has queued), then the node."""
-        why = self.relay.close()
+        relay = getattr(self, "relay", None)        # None: the node's __init__ failed first
+        why = relay.close() if relay is not None else None
         if why:
             self.get_logger().warn(why)
         return super().destroy_node()
