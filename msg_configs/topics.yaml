@@ -26,17 +26,22 @@
 # oldest sample, also one a slow, stalled or dead reader has not acknowledged (that reader then
 # loses it, as any `ros2 topic echo` may). The recorder must lose nothing, so it gets explicit
 # back-pressure instead (the acknowledgement window): it publishes on _biped/recorder_ack the count it
-# has taken per topic, and a simulator that waits for it (`wait_for: [biped_recorder]`) never has
-# more than `depth / 2` messages of a topic published (or, for the controller's topics, received)
-# that the recorder has not taken; it pauses the walk until the next acknowledgement. Since what the
-# recorder has taken it has received, every sample it has not received is still in the writer's
-# history, and reliable delivery repairs any loss from it. A recorder that stops acknowledging for
-# command_timeout ends the run (timeout), as a controller that stops answering does.
+# has taken of each message stream the simulator sends it (the bundles of _biped/record, and the
+# controller's two commands), and a simulator that waits for it (`wait_for: [biped_recorder]`)
+# never has more than `depth / 2` messages of one of them published (or, for the controller's
+# topics, received) that the recorder has not taken; it pauses the walk until the next
+# acknowledgement. Since what the recorder has taken it has received, every sample it has not
+# received is still in the writer's history, and reliable delivery repairs any loss from it. A
+# recorder that stops acknowledging for command_timeout ends the run (timeout), as a controller
+# that stops answering does.
+# The recorder gets the simulator's five `bundled: true` topics in bundles on the hidden
+# _biped/record (many messages a DDS sample: biped_sim/ros/bundle.py), and stores each message
+# under its topic. The controller gets the step starts on _biped/step_start and the heel
+# strikes on _biped/heel_strike.
 # Foreign readers (relayed: true): the node that publishes such a topic (the simulator; the
-# controller for its two commands) publishes it twice. The walk's own copy, on the hidden name
-# _biped/<topic> (/_biped/clock for /clock), is published by the walk's thread and read only by
-# the stack's nodes (the recorder, which stores it under the public name, the controller, the
-# simulator). The public name is published by the node's relay thread, which takes no GIL, from
+# controller for its two commands) publishes it for the stack's own nodes on hidden names (the
+# bundles; _biped/<topic> for the controller's commands and the heel strikes), from the walk's
+# thread, and the contract's name through the node's relay thread, which takes no GIL, from
 # a node (<node>_public: biped_simulator_public, biped_controller_public) and DDS participant of
 # its own (biped_sim/ros/relay.py), so a foreign reader that is slow or dies costs that thread,
 # not the walk; it gets every message unless a stuck send fills the relay's queue
@@ -47,14 +52,16 @@
 # acknowledgements have only a hidden name (_biped/recorder_ack): no foreign reader is served by
 # the recorder's writer either.
 # `depth` is also the depth a keep_last reader of the topic should use. `recorded: false` marks the
-# two hidden control topics the recorder does not store (its own acknowledgements, and the step
-# starts again for our controller).
+# three hidden control topics the recorder does not store as such (its own acknowledgements,
+# the bundles, whose messages it stores under their topics, and the step starts again for our
+# controller).
 topics:
   - topic: joint_states
     type: sensor_msgs/msg/JointState
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "position rad, velocity rad/s, effort N m (effort[1] = hip torque on the swing leg)"
     relayed: true
+    bundled: true
     publisher: biped_simulator
     subscribers: [biped_recorder, a foreign controller (ours reads _biped/step_start)]
     description: >-
@@ -76,11 +83,25 @@ topics:
       50 Hz): measured, that was most of its CPU, and with a slow foreign reader beside a
       --processes walk on two cores it was the walk's rate. A foreign controller reads the
       step starts on joint_states (the messages without effort).
+  - topic: _biped/record
+    type: std_msgs/msg/UInt8MultiArray
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 64}
+    units: "records: uint16 topic index, uint32 length, int64 source time ns, CDR bytes"
+    publisher: biped_simulator
+    subscribers: [biped_recorder]
+    recorded: false
+    description: >-
+      Hidden, for the recorder only: the simulator's bundled topics (joint_states, /clock,
+      heel_strike, step_summary, walker_markers), many messages a bundle
+      (biped_sim/ros/bundle.py). The recorder stores each record under its topic, the bytes
+      as the public writer publishes them. Across hosts each DDS message is a datagram of its
+      own, and the per-message cost was what kept the walk below the one-host rate.
   - topic: /clock
     type: rosgraph_msgs/msg/Clock
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "s (sim time)"
     relayed: true
+    bundled: true
     publisher: biped_simulator
     subscribers: [every node with use_sim_time, biped_recorder]
     description: >-
@@ -92,6 +113,7 @@ topics:
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "position rad, velocity rad/s, effort N m"
     relayed: true
+    bundled: true
     publisher: biped_simulator
     subscribers: [biped_controller, biped_recorder]
     description: >-
@@ -123,6 +145,7 @@ topics:
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "per field, see layout.dim[0].label"
     relayed: true
+    bundled: true
     publisher: biped_simulator
     subscribers: [biped_recorder]
     description: >-
@@ -139,6 +162,7 @@ topics:
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 500}
     units: "m, in frame world (x forward, z up)"
     relayed: true
+    bundled: true
     publisher: biped_simulator
     subscribers: [biped_recorder, Foxglove 3D panel]
     description: >-

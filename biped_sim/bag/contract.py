@@ -47,6 +47,9 @@ class Topic:
     #: the simulator also publishes it on :func:`internal_name` for the stack's own nodes, and
     #: the contract's name through the public relay (``biped_sim/ros/relay.py``)
     relayed: bool = False
+    #: the recorder gets it in the simulator's bundles on ``_biped/record``
+    #: (``biped_sim/ros/bundle.py``), not on a topic of its own
+    bundled: bool = False
 
     @property
     def publishers(self) -> tuple[str, ...]:
@@ -73,7 +76,8 @@ def topics() -> tuple[Topic, ...]:
                          units=t.get("units", ""), publisher=t["publisher"],
                          description=" ".join(str(t.get("description", "")).split()),
                          recorded=bool(t.get("recorded", True)),
-                         relayed=bool(t.get("relayed", False))))
+                         relayed=bool(t.get("relayed", False)),
+                         bundled=bool(t.get("bundled", False))))
     return tuple(out)
 
 
@@ -109,6 +113,12 @@ def relayed_topics(publisher: str = "") -> tuple[str, ...]:
     """The topics published twice (the walk's own copy and the public relay's), of
     ``publisher`` only when given (the simulator's five, the controller's two commands)."""
     return tuple(t.name for t in topics() if t.relayed and publisher in ("", *t.publishers))
+
+
+def bundled_topics() -> tuple[str, ...]:
+    """The topics the simulator sends the recorder in bundles (``_biped/record``), in file
+    order: the index of each in a bundle's records."""
+    return tuple(t.name for t in topics() if t.bundled)
 
 
 def relay_node(node_name: str) -> str:
@@ -168,6 +178,8 @@ STEP_SUMMARY = "step_summary"
 MARKERS = "walker_markers"
 DIAGNOSTICS = "diagnostics"
 WALKER_PARAMETERS = "walker_parameters"
+#: hidden: the simulator's bundled topics for the recorder (biped_sim/ros/bundle.py)
+RECORD_BUNDLE = "_biped/record"
 #: hidden (the recorder's writer serves no foreign reader): topics.yaml
 RECORDER_ACK = "_biped/recorder_ack"
 #: the label of the recorder_ack slot that says the recorder has closed its bag (1) or not (0)

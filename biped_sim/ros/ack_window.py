@@ -8,10 +8,11 @@ topic outstanding (published by it, or for the controller's topics received by i
 taken by the recorder). What the recorder has taken it has received, so every sample it has not
 received is still in the writer's history and reliable delivery repairs any loss from there.
 
-``RESERVE`` is the most messages of one topic the simulator publishes between two checks of
-:meth:`AckWindow.open` (a swing sample: ``/clock`` + ``joint_states``; the end of a step:
-``/clock`` at strike and at the next start, ``joint_states`` and markers at the next start),
-so ``sent - acked`` never exceeds the window.
+The simulator sends the recorder its bundled topics in bundles (:mod:`biped_sim.ros.bundle`),
+so the window counts bundles (and the commands); ``RESERVE`` is the most bundles the simulator
+publishes between two checks of :meth:`AckWindow.open` (one a swing sample, when it fills a
+bundle; at the end of a swing, the heel strike's and the burst's; at the next step start, one
+when full and the step start's), so ``sent - acked`` never exceeds the window.
 
 Before step 0 the simulator waits for an acknowledgement that says ``hearing`` (1): the recorder
 has matched every publisher of every topic it records. A received acknowledgement proves the
@@ -27,6 +28,9 @@ from typing import Iterable, Mapping, NamedTuple, Optional
 
 from biped_sim.bag import contract
 
+#: what the window counts: the simulator's bundles for the recorder (``_biped/record``, the
+#: bundled topics' messages) as published, the controller's commands as received
+WINDOWED = (contract.RECORD_BUNDLE, contract.HIP_TORQUE_CMD, contract.HEEL_IMPULSE_CMD)
 RESERVE = 4
 #: the least staleness timeout: the window uses max(command_timeout, this). A recorder writes
 #: to disk and drains between spins; on a loaded machine (a stress run of the suite) it went

@@ -39,7 +39,8 @@ from biped_sim.bag.writer import BagWriter, check_bag_path
 from biped_sim.model.params import RunSettings, specs
 from biped_sim.model.params_file import read_params_file, split_values
 from biped_sim.ros import node_support
-from biped_sim.ros.ack_window import ack_labels
+from biped_sim.ros.ack_window import WINDOWED, ack_labels
+from biped_sim.ros.bundle import BUNDLED, BundleError, records
 from biped_sim.ros.discovery import missing_peers_message
 from biped_sim.ros.recorded_parameters import RecordedParameters
 
@@ -55,8 +56,11 @@ def _never_called(_msg) -> None:  # pragma: no cover - messages are taken by dra
 HOLDBACK_NS = 100_000_000
 #: wall seconds between two acknowledgements when nothing new was taken
 ACK_PERIOD_S = 0.5
-#: the topics the recorder acknowledges (the simulator's window, see ack_window)
-ACKED = tuple(t.name for t in contract.recorded_topics())
+#: what the recorder acknowledges (the simulator's window, see ack_window)
+ACKED = WINDOWED
+#: the topics the recorder subscribes to: the recorded ones it reads one by one, and the
+#: simulator's bundles (which carry the bundled ones)
+SUBSCRIBED = tuple(t.name for t in contract.recorded_topics() if not t.bundled) + (contract.RECORD_BUNDLE,)
 #: the controller's commands: read on both names, the first copy of a stamp stored
 COMMANDS = contract.relayed_topics(contract.CONTROLLER_NODE)
 
@@ -101,7 +105,9 @@ class RecorderNode(Node):
         # simulator waits for this node on its own topics (its ``wait_for``) before step 0.
         self.subs = []
         self.copies = contract.Copies()
-        rec = contract.recorded_topics()
+        rec = [contract.topic(t) for t in SUBSCRIBED]
+        self.bundles = 0                       # taken, for the acknowledgements
+        self.bad_bundles = 0
         first = [t for t in rec if t.publishers == (contract.CONTROLLER_NODE,)]
         self._later = [t for t in rec if t not in first]
         for t in first:
@@ -217,11 +223,15 @@ class RecorderNode(Node):
         return True
 
     def _acknowledge(self, now: float, closed: bool = False) -> None:
-        self._ack.data = [self.counts[t] for t in ACKED] + [int(closed), int(self.hearing)]
+        self._ack.data = [self.bundles if t == contract.RECORD_BUNDLE else self.counts[t] for t in ACKED] + \
+            [int(closed), int(self.hearing)]
         node_support.publish_or_report(self.ack_pub, self._ack, self._warn, self._warn)
         self._last_ack = now
 
     def _take(self, topic: str, data, recv: int, src: int) -> None:
+        if topic == contract.RECORD_BUNDLE:
+            self._take_bundle(data, recv)
+            return
         if topic in COMMANDS and not self.copies.first(topic, contract.Copies.key(data)):
             return                          # the second copy of a command (contract.Copies)
         recv = int(recv) if recv else time.time_ns()
@@ -242,6 +252,18 @@ class RecorderNode(Node):
             self.params.take(deserialize_message(data, ParameterEvent))
             if self.params.complete(self.expect_controller) and not self.params.written:
                 self._write_parameters()
+
+    def _take_bundle(self, data, recv: int) -> None:
+        """The simulator's bundle (:mod:`biped_sim.ros.bundle`): each record under its topic,
+        received when the bundle was, published at its own source time."""
+        self.bundles += 1
+        recv = int(recv) if recv else time.time_ns()
+        try:
+            for topic, payload, src in records(data):
+                self._take(topic, payload, recv, src)
+        except BundleError as exc:           # never from our simulator: counted, in the run record
+            self.bad_bundles += 1
+            self._warn(f"dropped the rest of a {contract.RECORD_BUNDLE} message: {exc}")
 
     def _diagnostics(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -304,8 +326,11 @@ class RecorderNode(Node):
         ch = self.channels.get(topic)
         if ch is None:
             t = contract.topic(topic)
-            infos = self.get_publishers_info_by_topic(self.resolve_topic_name(contract.own_name(topic))) \
-                or self.get_publishers_info_by_topic(self.resolve_topic_name(topic))   # a foreign controller
+            # the offered QoS of the walk's own writer, else of the public one (a bundled
+            # topic's: the relay's; a foreign controller's)
+            own = [] if topic in BUNDLED else \
+                self.get_publishers_info_by_topic(self.resolve_topic_name(contract.own_name(topic)))
+            infos = own or self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
             profiles = [node_support.qos_dict(i.qos_profile) for i in infos] or [node_support.qos_dict(node_support.qos(topic))]
             type_hash = str(infos[0].topic_type_hash) if infos else ""
             ch = self.writer.add_topic(self.resolve_topic_name(topic), t.type,
@@ -335,7 +360,7 @@ class RecorderNode(Node):
         return all(self.counts.get(t, 0) >= n for t, n in pub.items())
 
     def simulator_gone(self) -> bool:
-        return self.saw_simulator and self.count_publishers(contract.own_name(contract.JOINT_STATES)) == 0
+        return self.saw_simulator and self.count_publishers(contract.RECORD_BUNDLE) == 0
 
     def poll(self) -> bool:
         """True when the recording is complete (and then it is closed): call between spins."""
@@ -362,8 +387,8 @@ class RecorderNode(Node):
 
     def _missing(self) -> list[str]:
         missing = []
-        if self.count_publishers(contract.own_name(contract.JOINT_STATES)) == 0:
-            missing.append(f"{contract.SIMULATOR_NODE} (publishing {contract.own_name(contract.JOINT_STATES)})")
+        if self.count_publishers(contract.RECORD_BUNDLE) == 0:
+            missing.append(f"{contract.SIMULATOR_NODE} (publishing {contract.RECORD_BUNDLE})")
         if self.expect_controller and not self._has_publishers(contract.HIP_TORQUE_CMD):
             missing.append(f"{contract.CONTROLLER_NODE} (publishing {contract.HIP_TORQUE_CMD})")
         return missing or [f"message from {contract.SIMULATOR_NODE}"]
@@ -417,6 +442,8 @@ class RecorderNode(Node):
             run["recorder_note"] = note
         if self.out_of_order:
             run["out_of_order_messages"] = str(self.out_of_order)
+        if self.bad_bundles:
+            run["malformed_bundles"] = str(self.bad_bundles)
         mismatch = self.params.mismatches()
         if mismatch:
             run["parameter_mismatch"] = "; ".join(mismatch)

@@ -41,7 +41,8 @@ from biped_sim.model.params import RunSettings, WalkerParams, specs
 from biped_sim.model.sequencer import Phase, Sample, StepRecord, StepSequencer
 from biped_sim.model.units import Units
 from biped_sim.ros import node_support
-from biped_sim.ros.ack_window import MIN_TIMEOUT_S as ACK_MIN_TIMEOUT_S, AckWindow, parse_ack
+from biped_sim.ros.ack_window import MIN_TIMEOUT_S as ACK_MIN_TIMEOUT_S, WINDOWED, AckWindow, parse_ack
+from biped_sim.ros.bundle import BUNDLED, Bundle
 from biped_sim.ros.discovery import missing_peers_message
 from biped_sim.ros.cdr_patch import ClockBytes, JointStateBytes
 from biped_sim.ros.markers import WalkerMarkers
@@ -56,10 +57,9 @@ PUBLISHED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contra
              contract.MARKERS, contract.DIAGNOSTICS)
 #: the published topics with a public copy for foreign readers (:mod:`biped_sim.ros.relay`)
 RELAYED = contract.relayed_topics(contract.SIMULATOR_NODE)
-#: the topics under the recorder's acknowledgement window (:mod:`biped_sim.ros.ack_window`):
-#: the simulator's volatile topics and the controller's commands (counted as received)
-WINDOWED = (contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
-            contract.MARKERS, contract.HIP_TORQUE_CMD, contract.HEEL_IMPULSE_CMD)
+#: the walk's own writers: the bundles for the recorder, the heel strikes for our controller
+#: (on the hidden name), the statuses (the step starts for our controller: step_start_pub)
+OWN = (contract.RECORD_BUNDLE, contract.HEEL_STRIKE, contract.DIAGNOSTICS)
 
 OK, WARN, ERROR = 0, 1, 2          # DiagnosticStatus levels (bytes on the wire)
 #: wall seconds a peer may be late before the simulator warns (once per step)
@@ -95,11 +95,12 @@ class SimulatorNode(RelayOwner, Node):
         self.wait_for = [n for n in (self.declare_parameter("wait_for", [""]).value or []) if n]
         node_support.live_update_validator(self, DECLARED_FIELDS, self._apply_update)
 
-        # the walk's own writers (relayed topics on their hidden names; the public relay below)
+        # the walk's own writers (hidden names; the public relay below)
         self.pubs = {t: self.create_publisher(node_support.msg_class(contract.topic(t).type),
                                               contract.own_name(t), node_support.qos(t),
-                                              event_callbacks=node_support.NO_PUB_EVENTS) for t in PUBLISHED}
-        self.published = {t: 0 for t in self.pubs}
+                                              event_callbacks=node_support.NO_PUB_EVENTS) for t in OWN}
+        self.published = {t: 0 for t in PUBLISHED}
+        self.bundle = Bundle()
         # the step starts again, for our controller only (not counted: not recorded)
         self.step_start_pub = self.create_publisher(
             JointState, contract.STEP_START, node_support.qos(contract.STEP_START),
@@ -185,14 +186,30 @@ class SimulatorNode(RelayOwner, Node):
 
     # -- publishing --------------------------------------------------------------------
     def _pub(self, topic: str, msg) -> None:
-        """Publish on the walk's own writer, then (a relayed topic: ``msg`` is CDR bytes) queue
-        it for the public one."""
-        if node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn):
-            self.published[topic] += 1
-            if self.window is not None:
-                self.window.count(topic)
-            if topic in RELAYED:
-                self.relay.offer(topic, msg)
+        """Publish ``topic``: a bundled one (``msg`` is CDR bytes) into the recorder's bundle
+        (the bundle first, when it is full) and, the heel strike, to our controller once the
+        bundle that holds it is sent; another on the walk's own writer. Then queue a relayed
+        one for the public writer."""
+        if topic in BUNDLED:
+            self._send_bundle(self.bundle.add(topic, msg, time.time_ns()))
+            if topic in self.pubs:          # asked of the controller: the recorder has it first
+                self.flush_bundle()
+        if topic in self.pubs and not \
+                node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn):
+            return
+        self.published[topic] += 1
+        if topic in RELAYED:
+            self.relay.offer(topic, msg)
+
+    def flush_bundle(self) -> None:
+        """Send the bundle of what was published since the last one (nothing if empty)."""
+        self._send_bundle(self.bundle.take())
+
+    def _send_bundle(self, data: Optional[bytes]) -> None:
+        if data is not None and node_support.publish_or_report(
+                self.pubs[contract.RECORD_BUNDLE], data, self._publish_failed, self._warn) \
+                and self.window is not None:
+            self.window.count(contract.RECORD_BUNDLE)
 
     def _publish_failed(self, why: str) -> None:
         """A publish failed (never expected with keep_last writers): the run ends with the reason."""
@@ -230,6 +247,7 @@ class SimulatorNode(RelayOwner, Node):
         values = [KeyValue(key="state", value=state), KeyValue(key="step", value=str(self.seq.k))]
         for key, val in (extra or {}).items():
             values.append(KeyValue(key=key, value=str(val)))
+        self.flush_bundle()                 # a status follows what it reports on
         arr = DiagnosticArray()
         # sim time: the latest /clock published (a status never goes back in time)
         node_support.set_stamp(arr.header.stamp, max(self.clock_ns, self.seq.stamp_ns(self.seq.t_n)))
@@ -258,7 +276,7 @@ class SimulatorNode(RelayOwner, Node):
         # held to every reader the graph shows (a foreign one must not hold step 0). A
         # controller takes its step starts from _biped/step_start (ours) or joint_states.
         needs = {t: set(self.wait_for) | (commanders if t == contract.HEEL_STRIKE else set())
-                 for t in self.pubs}
+                 for t in PUBLISHED}
         return all(self._subscribed(name, self._writers(topic))
                    for topic, names in needs.items() for name in names) and \
             all(self._subscribed(name, [self.step_start_pub, *self._writers(contract.JOINT_STATES)])
@@ -270,8 +288,11 @@ class SimulatorNode(RelayOwner, Node):
                    and pub.get_subscription_count() >= 1 for pub in writers)
 
     def _writers(self, topic: str) -> list:
-        """Every writer of ``topic``: the walk's own and, for a relayed topic, the public one."""
-        return [self.pubs[topic]] + ([self.relay.pubs[topic]] if topic in RELAYED else [])
+        """Every writer that carries ``topic``: the bundles (a bundled topic), the walk's own,
+        and, for a relayed topic, the public one."""
+        return [self.pubs[t] for t in (contract.RECORD_BUNDLE,) if topic in BUNDLED] + \
+            [self.pubs[t] for t in (topic,) if t in self.pubs] + \
+            ([self.relay.pubs[topic]] if topic in RELAYED else [])
 
     def _commanders(self) -> set[str]:
         """The nodes publishing both commands, on the walk's own names or the public ones (a
@@ -300,8 +321,9 @@ class SimulatorNode(RelayOwner, Node):
         self.relay.refresh()             # who reads the public copies, for this step
         self._pub_clock(ns)
         data = self._joint_state(contract.JOINT_STATES, ns, seq.state, None)
-        node_support.publish_or_report(self.step_start_pub, data, self._publish_failed, self._warn)
         self._markers(ns, seq.state)
+        self.flush_bundle()                 # the recorder has the step start before the controller
+        node_support.publish_or_report(self.step_start_pub, data, self._publish_failed, self._warn)
         self._restart_deadline()
 
     def _restart_deadline(self) -> None:
@@ -358,6 +380,7 @@ class SimulatorNode(RelayOwner, Node):
             self._publish_sample(sample, torque_nm)
         if not self.finished and seq.phase == Phase.PACING and self._room() and seq.swing_due(until_s):
             self._after_swing()
+        self.flush_bundle()                 # the burst's samples (paced: this tick's)
 
     def _room(self) -> bool:
         """The recorder's window has room (always, without a recorder to wait for)."""
@@ -484,7 +507,7 @@ class SimulatorNode(RelayOwner, Node):
                            f"{contract.HEEL_IMPULSE_CMD})")
         for name in self.wait_for:
             subscribed = all(any(name in node_support.subscriber_names(self, p.topic_name)
-                                 for p in self._writers(t)) for t in self.pubs)
+                                 for p in self._writers(t)) for t in PUBLISHED)
             if not subscribed:
                 missing.append(f"{name} (subscribing to every topic of this node)")
         if self.window is not None and not self.window.hearing:

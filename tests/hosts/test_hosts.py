@@ -151,8 +151,11 @@ def test_walk_across_hosts(net, stack, mode, domain):
     messages = sum(t.count for t in bag.topics.values())
     print(f"{mode}: {messages} messages recorded; recorder host UDP {udp}")
     assert udp["RcvbufErrors"] == 0, f"UDP receive buffer overflows at the recorder: {udp}"
-    assert udp["InDatagrams"] >= messages, \
-        f"only {udp['InDatagrams']} UDP datagrams for {messages} messages: not over the network?"
+    # per step the recorder's host receives at least the simulator's two bundles (one at the
+    # heel strike, one at the next step start: biped_sim/ros/bundle.py) and the two commands,
+    # each a datagram of its own (on one host they are shared-memory pushes, no datagram)
+    assert udp["InDatagrams"] >= 4 * steps, \
+        f"only {udp['InDatagrams']} UDP datagrams for {messages} messages in {steps} steps: not over the network?"
 
 
 # -- outcome 2 and 3: the controller's link goes down ---------------------------------------

@@ -34,14 +34,19 @@ def _stack(ctx, path, settings, params=PAPER):
 
 
 def test_more_samples_per_step_than_the_window_pause_and_lose_nothing(tmp_path):
-    """4000 Hz: about 5000 joint_states per step, twenty times the window of 250 (before the
-    window, a keep_all history of 5000 deadlocked the lockstep, issue 10)."""
+    """10 kHz: about 12,500 joint_states and as many /clock per step, some 43 bundles of
+    ``_biped/record`` (bundle.MAX_BYTES each), more than the window of 32 bundles, within one
+    callback of the simulator (before the window, a keep_all history of 5000 deadlocked the
+    lockstep, issue 10; 4 kHz no longer filled the window once the samples went in bundles)."""
+    from biped_sim.ros import bundle
     path = str(tmp_path / "dense.mcap")
-    rep = run(PAPER, RunSettings(steps=3, publish_rate=4000.0, marker_rate=0.0), bag=path,
+    rep = run(PAPER, RunSettings(steps=2, publish_rate=10_000.0, marker_rate=0.0), bag=path,
               domain_id=24, progress=False, stop=node_support.StopFlag())
-    assert rep.state == "done" and rep.steps_walked == 3, rep
-    per_step = rep.published[contract.JOINT_STATES] / 3
-    assert per_step > 2 * contract.topic(contract.JOINT_STATES).window, rep.published
+    assert rep.state == "done" and rep.steps_walked == 2, rep
+    per_step = rep.published[contract.JOINT_STATES] / 2
+    # a swing sample is a joint_states (124 bytes) and a /clock (12), each with a 14-byte record head
+    per_step_bytes = per_step * (124 + 12 + 2 * 14)
+    assert per_step_bytes > contract.topic(contract.RECORD_BUNDLE).window * bundle.MAX_BYTES, rep.published
     assert rep.recorded == {**rep.recorded, **rep.published}, (rep.published, rep.recorded)
     bag = open_bag(path)
     final = bag.metadata[contract.RUN_RECORD]

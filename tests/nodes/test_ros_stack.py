@@ -287,8 +287,8 @@ def test_the_walk_waits_for_an_acknowledgement_that_the_recorder_hears(hearing):
     from std_msgs.msg import Int64MultiArray
     from biped_sim.app.run import _overrides, node_parameters
     from biped_sim.ros.ack_window import ack_labels
-    from biped_sim.ros.simulator_node import PUBLISHED, SimulatorNode
-    from biped_sim.ros.recorder_node import ACKED
+    from biped_sim.ros.simulator_node import SimulatorNode
+    from biped_sim.ros.recorder_node import ACKED, SUBSCRIBED
     from biped_controller.controller_node import ControllerNode
     from std_msgs.msg import MultiArrayDimension
     ctx = node_support.init_context([], 59 if hearing else 58)
@@ -300,7 +300,7 @@ def test_the_walk_waits_for_an_acknowledgement_that_the_recorder_hears(hearing):
         ctl = ControllerNode(context=ctx, parameter_overrides=_overrides(per_node[contract.CONTROLLER_NODE]))
         fake = rclpy.create_node(contract.RECORDER_NODE, context=ctx)
         nodes += [sim, ctl, fake]
-        for t in PUBLISHED + (contract.HIP_TORQUE_CMD, contract.HEEL_IMPULSE_CMD):
+        for t in SUBSCRIBED:                # what the recorder reads, on the walk's own names
             fake.create_subscription(node_support.msg_class(contract.topic(t).type), contract.own_name(t),
                                      lambda m: None, node_support.qos(t, keep_all=True))
         ack_pub = fake.create_publisher(Int64MultiArray, contract.RECORDER_ACK,
