@@ -22,7 +22,11 @@ the reader-less run of the same mode instead, i.e. with what a complete walk pub
 walk is deterministic), so its "missing" counts what the crash cost. A run is clean when it
 did not crash, walked every step, and lost nothing (and, for ``kill``, the reader had matched
 and the run was still going when it was killed). Walk rate = steps walked / (last
-``step_summary`` - first ``joint_states``, log times in the bag). Targets: 0 crashes, 0
+``step_summary`` - first ``joint_states``, log times in the bag). The slow reader's ratio is
+the rate while it is attached: from the first step after it matched the walk's writers to the
+end, against the median rate of the reader-less runs over the same steps, per run, then the
+median (a reader started "before" still matches only once the walk's participants exist; a
+walk of 1000 steps now takes 2-3 s, and some ended before it matched). Targets: 0 crashes, 0
 missing, rate with the slow reader >= 90% of the rate without.
 
     .venv/bin/python scripts/bench_foreign.py [--runs 10] [--steps 1000] [--real-time 0]
@@ -183,6 +187,22 @@ class Result:
     crosstalk: str = ""                                  # why we think another stack was there
     reader_received: Optional[int] = None                # joint_states the reader took
     published: dict = field(default_factory=dict)
+    step_ns: list = field(default_factory=list)          # the step summaries' log times (ns)
+    matched_wall_ns: Optional[int] = None                # the reader matched, wall clock (ns)
+
+    def rate_from(self, k0: int) -> Optional[float]:
+        """Steps/s from step ``k0`` to the last one (log times of the step summaries)."""
+        t = self.step_ns
+        if k0 < 0 or len(t) - k0 < 2 or t[-1] <= t[k0]:
+            return None
+        return (len(t) - 1 - k0) / ((t[-1] - t[k0]) / 1e9)
+
+    @property
+    def attached_step(self) -> Optional[int]:
+        """The first step that began after the reader matched (None: it never matched)."""
+        if self.matched_wall_ns is None:
+            return None
+        return next((k for k, t in enumerate(self.step_ns) if t >= self.matched_wall_ns), None)
 
     @property
     def crashed(self) -> bool:
@@ -292,6 +312,8 @@ def run_walk(variant: str, mode: str, steps: int, domain: int, work: Path, *,
             if reader.max_writers() > 1:
                 res.crosstalk = f"{reader.max_writers()} joint_states writers on domain {domain}"
             res.matched_after_s = None if t_match is None else max(t_match - t_run, 0.0)
+            if t_match is not None:          # monotonic -> wall clock, the bag's log times
+                res.matched_wall_ns = time.time_ns() - int((time.monotonic() - t_match) * 1e9)
             ev = reader.finish()
             if ev is not None:
                 res.reader_received = ev["received"].get("joint_states")
@@ -324,19 +346,22 @@ def bag_counts(bag: Path) -> Optional[dict]:
     return {_norm(t["topic"]): int(t["count"]) for t in json.loads(p.stdout)["topics"]}
 
 
-def walk_span(bag: Path) -> Optional[float]:
-    """Wall seconds from the first ``joint_states`` to the last ``step_summary`` (log times)."""
-    first = last = None
+def walk_span(bag: Path) -> tuple[Optional[float], list[int]]:
+    """Wall seconds from the first ``joint_states`` to the last ``step_summary``, and the
+    step summaries' log times (ns)."""
+    first, steps = None, []
     try:
         for topic, _type, log, _pub, _data in iter_messages(str(bag),
                                                             ["/joint_states", "/step_summary"]):
             if topic == "/joint_states" and first is None:
                 first = log
             if topic == "/step_summary":
-                last = log
+                steps.append(log)
     except Exception:               # an unreadable bag: no span (the counts say why)
-        return None
-    return None if first is None or last is None or last <= first else (last - first) / 1e9
+        return None, []
+    last = steps[-1] if steps else None
+    span = None if first is None or last is None or last <= first else (last - first) / 1e9
+    return span, steps
 
 
 def evaluate(res: Result, stdout: str, stderr: str, bag: Path, baseline: Optional[dict]) -> None:
@@ -376,7 +401,7 @@ def evaluate(res: Result, stdout: str, stderr: str, bag: Path, baseline: Optiona
         res.crosstalk = (f"more in the bag than the run published ({extra}): another publisher "
                          f"on domain {res.domain}?")
     res.bag_bytes = _bag_size(bag)
-    res.walk_s = walk_span(bag)
+    res.walk_s, res.step_ns = walk_span(bag)
     if res.walk_s:
         res.rate = res.steps_walked / res.walk_s
     if res.ok or res.variant == "none" or not KEEP_BAGS:
@@ -423,20 +448,31 @@ def summary(results: list[Result]) -> list[str]:
     return lines
 
 
-def rate_ratios(results: list[Result]) -> dict[str, Optional[float]]:
-    """median rate with the slow reader / median rate without, per mode and attach time
-    (a run that crashed has no rate: the ratio is then n/a)."""
+def attached_ratio(run: Result, none: list[Result]) -> Optional[float]:
+    """The slow run's rate from the first step after its reader matched to its end, over the
+    median rate of the reader-less runs over the same steps (None: never matched, crashed)."""
+    k0 = run.attached_step
+    if k0 is None or run.crashed or run.crosstalk:
+        return None
+    mine = run.rate_from(k0)
+    theirs = [r for n in none if (r := n.rate_from(k0)) is not None]
+    return mine / statistics.median(theirs) if mine and theirs else None
+
+
+def rate_ratios(results: list[Result]) -> dict[str, tuple[Optional[float], int, int]]:
+    """Per mode and attach time: (the median of :func:`attached_ratio` over the slow runs,
+    runs with a ratio, runs); a run whose reader never matched, or that crashed, has none,
+    and then the ratio is n/a (the walk was not measured with a reader attached)."""
     out = {}
     for m in MODES:
-        none = [r.rate for r in results if r.variant == "none" and r.mode == m and r.rate
+        none = [r for r in results if r.variant == "none" and r.mode == m and r.rate
                 and not r.crosstalk]
         for att in ("before", "during"):
             runs = [r for r in results if r.variant == "slow" and r.mode == m and r.attach == att]
             if runs:
-                slow = [r.rate for r in runs if r.rate and not r.crashed and not r.crosstalk]
-                out[f"{m}, attached {att}"] = (statistics.median(slow) / statistics.median(none)
-                                               if slow and none and len(slow) == len(runs)
-                                               else None)
+                ratios = [x for r in runs if (x := attached_ratio(r, none)) is not None]
+                out[f"{m}, attached {att}"] = (statistics.median(ratios) if ratios and len(ratios) == len(runs)
+                                               else None, len(ratios), len(runs))
     return out
 
 
@@ -557,10 +593,11 @@ def main(argv=None) -> int:
             for line in summary(results):
                 print(line)
             ratios = rate_ratios(results)
-            for mode, ratio in ratios.items():
-                text = f"{100 * ratio:.1f}%" if ratio is not None else "n/a (no rate)"
-                print(f"walk rate with a slow foreign reader / without ({mode}): {text} "
-                      f"(target >= 90%)")
+            for mode, (ratio, n, runs) in ratios.items():
+                text = f"{100 * ratio:.1f}%" if ratio is not None else \
+                    f"n/a ({runs - n} of {runs} runs unmatched or crashed)"
+                print(f"walk rate with a slow foreign reader attached / without, over the same "
+                      f"steps ({mode}): {text} (target >= 90%)")
             kills = [r for r in results if r.variant == "kill"]
             if kills:
                 print(f"SIGKILLed reader: {sum(r.crashed for r in kills)} crashes, "
@@ -571,7 +608,7 @@ def main(argv=None) -> int:
                 Path(args.json).write_text(json.dumps(
                     [dict(asdict(r), crashed=r.crashed, ok=r.ok) for r in results], indent=1))
     bad = [r for r in results if r.variant != "none" and not r.ok]
-    ratio_bad = [m for m, q in rate_ratios(results).items() if q is None or q < 0.9]
+    ratio_bad = [m for m, (q, _n, _runs) in rate_ratios(results).items() if q is None or q < 0.9]
     return 1 if bad or ratio_bad else 0
 
 
