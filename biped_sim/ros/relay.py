@@ -10,9 +10,10 @@ rclpy's ``publish`` holds the GIL meanwhile. So every topic marked ``relayed`` i
 ``msg_configs/topics.yaml`` has two writers (:func:`biped_sim.bag.contract.internal_name`), in
 the node that publishes it (the simulator; the controller for its two commands):
 
-- the walk's own, on the hidden name ``_biped/<topic>``, published by the walk's thread, read by
-  the stack's nodes only (the recorder, under the acknowledgement window, the controller and
-  the simulator);
+- the walk's own, on hidden names, published by the walk's thread, read by the stack's nodes
+  only: the simulator's in bundles for the recorder (``_biped/record``, under the
+  acknowledgement window: :mod:`biped_sim.ros.bundle`) and ``_biped/heel_strike`` for the
+  controller, the controller's on ``_biped/<topic>`` for the simulator and the recorder;
 - the public one, on the contract's name, published by a C thread (``_relay.c``) that takes no
   GIL: the walk's thread only queues the message's CDR bytes. Its writers belong to a node
   (:func:`~biped_sim.bag.contract.relay_node`: ``biped_simulator_public``,
