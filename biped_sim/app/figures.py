@@ -38,8 +38,10 @@ fig_mfpt_map.png  MFPT over (a, c) at sigma_p = 0.03 from the chain; no stable f
 """
 from __future__ import annotations
 
+import json
 import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -47,6 +49,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
 import numpy as np
+import yaml
 
 from biped_sim.bag import contract
 from biped_sim.bag.reader import open_bag
@@ -228,17 +231,68 @@ def read_walk(path: str) -> Walk:
 
 # -- recording --------------------------------------------------------------------------------
 
+#: wall seconds a recorded walk's process may take (the paper's walks take 1-3 s; its own
+#: guards end a stuck walk far sooner: startup_timeout, command_timeout, the loop's bound)
+WALK_TIMEOUT_S = 900.0
+#: runs of a walk whose process failed (a retry: the walks are deterministic)
+WALK_ATTEMPTS = 2
+
+
+@dataclass
+class Recorded:
+    """What ``biped-walk run --json`` reported of a recorded walk."""
+    state: str
+    steps_walked: int
+    message: str
+    wall_s: float
+
+
 def record(name: str, bag: str, steps: int, *, domain_id: int = 0, publish_rate: float = 100.0,
-           marker_rate: float = 0.0):
-    """Walk scenario ``name`` through the ROS nodes in this process, recording to ``bag``."""
-    from biped_sim.app.run import run
-    params = scenario_params(name)
+           marker_rate: float = 0.0, log: Callable[[str], None] = lambda s: sys.stderr.write(s + "\n")) -> Recorded:
+    """Walk scenario ``name`` through the ROS nodes, recording to ``bag``: one ``biped-walk
+    run`` process (one process mode) per walk. CI once saw ``figures`` hang after a walk whose
+    bag was complete, before the next walk's bag existed (the ROS 2 teardown of the
+    in-process walk, or the next one's start); the console script bounds both (its teardown
+    ends a hang with the walk's own exit code and every thread's stack, its loop's guard a
+    stuck walk), so a hang costs one walk's process, never every figure after it. A process
+    that fails without a walk's outcome is reported (its stderr's tail) and run once more."""
     settings = RunSettings(steps=steps, publish_rate=publish_rate, marker_rate=marker_rate)
-    report = run(params, settings, bag=bag, domain_id=domain_id, progress=False)
-    if report.state not in ("done", "fell"):
-        raise FiguresError(f"run {name}: {report.state} after {report.steps_walked} steps "
-                           f"({report.message})")
-    return report
+    values = {**scenario_params(name).as_dict(), **settings.as_dict()}
+    with tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_figures_", delete=False) as f:
+        yaml.safe_dump({"/**": {"ros__parameters": values}}, f)
+    argv = [sys.executable, "-m", "biped_sim.app.cli", "run", "--params-file", f.name, "--bag", bag,
+            "--overwrite", "--domain-id", str(domain_id), "--no-progress", "--json"]
+    try:
+        for attempt in range(1, WALK_ATTEMPTS + 1):
+            why = _walk_process(argv, name)
+            if isinstance(why, Recorded):
+                return why
+            log(f"figures: run {name}, attempt {attempt} of {WALK_ATTEMPTS}: {why}")
+        raise FiguresError(f"run {name}: {why}")
+    finally:
+        os.unlink(f.name)
+
+
+def _walk_process(argv: list[str], name: str):
+    """One walk's process: its report when it walked (done, or fell), else why not (str)."""
+    try:
+        r = subprocess.run(argv, capture_output=True, text=True, timeout=WALK_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        return f"no end within {WALK_TIMEOUT_S:g} s (killed)"
+    try:
+        rep = json.loads(r.stdout)
+    except ValueError:
+        rep = None
+    tail = r.stderr.strip().splitlines()[-12:]
+    if not isinstance(rep, dict):
+        return f"exit code {r.returncode}, no report; stderr: " + " | ".join(tail)
+    if rep.get("state") not in ("done", "fell"):
+        raise FiguresError(f"run {name}: {rep.get('state')} after {rep.get('steps_walked')} "
+                           f"steps ({rep.get('message')})")
+    if "stacks:" in r.stderr:               # a hung teardown, ended by the walk's bound
+        sys.stderr.write(r.stderr)
+    return Recorded(str(rep["state"]), int(rep.get("steps_walked") or 0),
+                    str(rep.get("message") or ""), float(rep.get("wall_s") or 0.0))
 
 
 # -- drawing helpers ----------------------------------------------------------------------------
@@ -811,7 +865,7 @@ def make_figures(out: str, steps: int = 300, *, keep_bags: Optional[str] = None,
         for i, sc in enumerate(needed, 1):
             t0 = time.monotonic()
             path = os.path.join(bag_dir, f"{sc}.mcap")
-            rep = record(sc, path, steps, domain_id=domain_id, publish_rate=publish_rate)
+            rep = record(sc, path, steps, domain_id=domain_id, publish_rate=publish_rate, log=log)
             walks[sc] = read_walk(path)
             log(f"figures: bag {i}/{len(needed)} {sc}: {SCENARIOS[sc].label}: "
                 f"{walks[sc].outcome} ({rep.wall_s:.1f} s, {walks[sc].message_count} messages)")
