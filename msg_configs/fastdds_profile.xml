@@ -20,8 +20,9 @@
         <!-- UDP socket buffers of the built-in UDPv4 transport, i.e. with
              ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (with LOCALHOST, also with ROS_STATIC_PEERS,
              rmw_fastrtps's own UDP descriptor keeps the kernel default; on one host the data
-             goes over shared memory). Across hosts every message is one datagram: about 147
-             per step, 11,000-15,000/s into the recorder at 77-102 steps/s; with the kernel
+             goes over shared memory). Across hosts every message is one datagram: before the
+             recorder's bundles (biped_sim/ros/bundle.py, about 5 datagrams a step now) about
+             147 per step, 11,000-15,000/s into the recorder at 77-102 steps/s; with the kernel
              default (net.core.rmem_default, 208 KiB) 934-1064 of them per 1000 steps were
              dropped (RcvbufErrors), with these sizes none. Linux silently caps a request at
              net.core.rmem_max / wmem_max (4 MiB on the test machine, read-only inside a

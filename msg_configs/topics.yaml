@@ -63,7 +63,7 @@ topics:
     relayed: true
     bundled: true
     publisher: biped_simulator
-    subscribers: [biped_recorder, a foreign controller (ours reads _biped/step_start)]
+    subscribers: [biped_recorder (in _biped/record), a foreign controller (ours reads _biped/step_start)]
     description: >-
       The walker's joint states at every sample of the global grid t = j / publish_rate (sim
       time) inside a swing, and at every step start (post-impact state, stamp = strike time).
@@ -85,7 +85,7 @@ topics:
       step starts on joint_states (the messages without effort).
   - topic: _biped/record
     type: std_msgs/msg/UInt8MultiArray
-    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 64}
+    qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 256}
     units: "records: uint16 topic index, uint32 length, int64 source time ns, CDR bytes"
     publisher: biped_simulator
     subscribers: [biped_recorder]
@@ -103,7 +103,7 @@ topics:
     relayed: true
     bundled: true
     publisher: biped_simulator
-    subscribers: [every node with use_sim_time, biped_recorder]
+    subscribers: [every node with use_sim_time, biped_recorder (in _biped/record)]
     description: >-
       Sim time, published with every joint_states message and every heel strike. Offered
       reliable so a recorder loses none; rclpy's TimeSource subscribes best-effort, depth 1,
@@ -113,9 +113,10 @@ topics:
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "position rad, velocity rad/s, effort N m"
     relayed: true
+    hidden_copy: true
     bundled: true
     publisher: biped_simulator
-    subscribers: [biped_controller, biped_recorder]
+    subscribers: [biped_controller (on _biped/heel_strike), biped_recorder (in _biped/record)]
     description: >-
       Heel-strike event: the pre-impact state (theta-, theta_dot-, gamma-, gamma_dot-) located
       on the guard 2 theta + beta = 0; header.stamp = strike time. The simulator then waits for
@@ -125,6 +126,7 @@ topics:
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "effort N m"
     relayed: true
+    hidden_copy: true
     publisher: biped_controller
     subscribers: [biped_simulator, biped_recorder]
     description: >-
@@ -135,6 +137,7 @@ topics:
     qos: {reliability: reliable, durability: volatile, history: keep_last, depth: 200}
     units: "vector.x N s (impulse along the trailing leg, towards the hip); y = z = 0"
     relayed: true
+    hidden_copy: true
     publisher: biped_controller
     subscribers: [biped_simulator, biped_recorder]
     description: >-
@@ -147,7 +150,7 @@ topics:
     relayed: true
     bundled: true
     publisher: biped_simulator
-    subscribers: [biped_recorder]
+    subscribers: [biped_recorder (in _biped/record)]
     description: >-
       One record per completed step k, fields (SI) named in layout.dim[0].label:
       k, t_start [s], x_k [rad/s], y_k [rad/s], tau_k [s], u_k [N m], P_k [N s],
@@ -164,7 +167,7 @@ topics:
     relayed: true
     bundled: true
     publisher: biped_simulator
-    subscribers: [biped_recorder, Foxglove 3D panel]
+    subscribers: [biped_recorder (in _biped/record), Foxglove 3D panel]
     description: >-
       The walker at marker_rate (sim time): ground, the two legs (one colour each, so the
       swap at heel strike shows), the hip mass, the last footprints.

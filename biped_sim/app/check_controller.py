@@ -161,8 +161,8 @@ class Lockstep:
         qos = node_support.qos
 
         def writers(cls, key: str) -> list:
-            # as the simulator: the walk's own copy (our controller reads it) and the public
-            # name (a foreign controller's)
+            # as the simulator: the public name (a foreign controller's) and, for the heel
+            # strikes, the hidden copy our controller reads (contract.own_name)
             return [self.node.create_publisher(cls, name, qos(key), event_callbacks=node_support.NO_PUB_EVENTS)
                     for name in dict.fromkeys((contract.own_name(key), key))]
         # the step starts again on _biped/step_start, where our controller reads them

@@ -44,9 +44,13 @@ class Topic:
     publisher: str
     description: str
     recorded: bool = True
-    #: the simulator also publishes it on :func:`internal_name` for the stack's own nodes, and
-    #: the contract's name through the public relay (``biped_sim/ros/relay.py``)
+    #: the contract's name is published through the publishing node's public relay
+    #: (``biped_sim/ros/relay.py``); the stack's own nodes read it on a hidden name: in the
+    #: simulator's bundles (``bundled``) or on :func:`internal_name` (``hidden_copy``)
     relayed: bool = False
+    #: a per-message copy on :func:`internal_name` for the stack's own nodes (the heel strikes
+    #: for our controller, the commands for the simulator and the recorder)
+    hidden_copy: bool = False
     #: the recorder gets it in the simulator's bundles on ``_biped/record``
     #: (``biped_sim/ros/bundle.py``), not on a topic of its own
     bundled: bool = False
@@ -77,7 +81,8 @@ def topics() -> tuple[Topic, ...]:
                          description=" ".join(str(t.get("description", "")).split()),
                          recorded=bool(t.get("recorded", True)),
                          relayed=bool(t.get("relayed", False)),
-                         bundled=bool(t.get("bundled", False))))
+                         bundled=bool(t.get("bundled", False)),
+                         hidden_copy=bool(t.get("hidden_copy", False))))
     return tuple(out)
 
 
@@ -88,8 +93,9 @@ def several_publishers() -> frozenset[str]:
 
 
 def recorded_topics() -> tuple[Topic, ...]:
-    """The topics the recorder stores (every topic but its own acknowledgements and the step
-    starts again for our controller, both hidden)."""
+    """The topics the recorder stores (every topic but the hidden control topics: its own
+    acknowledgements, the simulator's bundles, whose messages it stores under their own
+    topics, and the step starts again for our controller)."""
     return tuple(t for t in topics() if t.recorded)
 
 
@@ -105,8 +111,9 @@ def internal_name(name: str) -> str:
 
 
 def own_name(name: str) -> str:
-    """The name the stack's own nodes read ``name`` on: the walk's copy when it is relayed."""
-    return internal_name(name) if topic(name).relayed else name
+    """The name of ``name``'s per-message copy for the stack's own nodes (``hidden_copy``), or
+    ``name`` itself (a bundled topic has no such copy: the recorder gets it in bundles)."""
+    return internal_name(name) if topic(name).hidden_copy else name
 
 
 def relayed_topics(publisher: str = "") -> tuple[str, ...]:

@@ -2,10 +2,11 @@
 
 Every writer of the stack is reliable keep_last (``msg_configs/topics.yaml``): it never blocks
 on a reader and drops its oldest sample when its history of ``depth`` samples is full. The
-recorder must still lose nothing, so it publishes on ``_biped/recorder_ack`` how many messages it has
-taken per topic, and the simulator never has more than ``window = depth / 2`` messages of a
-topic outstanding (published by it, or for the controller's topics received by it, and not yet
-taken by the recorder). What the recorder has taken it has received, so every sample it has not
+recorder must still lose nothing, so it publishes on ``_biped/recorder_ack`` how many it has
+taken of each stream in :data:`WINDOWED` (the simulator's bundles, the controller's two
+commands), and the simulator never has more than ``window = depth / 2`` of a stream
+outstanding (published by it, or for the commands received by it, and not yet taken by the
+recorder). What the recorder has taken it has received, so every sample it has not
 received is still in the writer's history and reliable delivery repairs any loss from there.
 
 The simulator sends the recorder its bundled topics in bundles (:mod:`biped_sim.ros.bundle`),

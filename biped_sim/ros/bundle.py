@@ -2,7 +2,7 @@
 
 Across hosts every DDS message is a UDP datagram of its own, and on a veth pair (the test
 tier's hosts, :mod:`tests.hosts.netns`) the receiver's input runs on the sender's thread: the
-simulator paid for each of the about 110 messages a step sends the recorder (``/clock`` and
+simulator paid for each of the about 140 messages a step sends the recorder (``/clock`` and
 ``joint_states`` per swing sample, the markers, the heel strike, the step summary). Measured
 (``scripts/bench_hosts.py --steps 1000 --repeat 3``, 2026-12-24): 0.857, 0.791, 0.537 of the
 one-host ``--processes`` rate with one message per sample, 0.695, 0.868, 0.846 when the
@@ -39,10 +39,12 @@ _RECORD = struct.Struct("<HIq")
 #: 0), layout.dim = [] (length 0), layout.data_offset = 0, then the data's length
 _HEAD = struct.Struct("<4sIII")
 _ENCAPSULATION = b"\x00\x01\x00\x00"
-#: payload bytes above which a bundle is sent before the next record is added: below Fast DDS's
-#: UDP message size (65,500 bytes with its headers), so a bundle is one datagram; a swing of the
-#: paper's walk at 50 Hz is about 20 kB
-MAX_BYTES = 48_000
+#: payload bytes above which a bundle is sent before the next record is added. A bundle is one
+#: UDP datagram (below Fast DDS's 65,500 bytes), cut by IP into MTU-sized fragments, and losing
+#: one loses the datagram: at 10 % loss a 48 kB bundle (33 fragments of a 1500-byte MTU) gets
+#: through 3 % of the time, an 8 kB one (6 fragments) 53 %, so repairs still succeed. A swing of
+#: the paper's walk at 50 Hz is about 20 kB: 3 bundles, and one for the step start
+MAX_BYTES = 8_000
 
 
 class BundleError(ValueError):

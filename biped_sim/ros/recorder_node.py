@@ -147,9 +147,9 @@ class RecorderNode(Node):
         self.sim_s = 0.0
 
     def _subscribe(self, t) -> None:
-        # a relayed topic: the walk's own copy (_biped/...), stored under the public name; a
-        # command also on its public name (a foreign controller's; our controller's relayed
-        # copy of a stamp already taken is dropped in _take)
+        # a command on its hidden copy (_biped/..., our controller's) and its public name (a
+        # foreign controller's; our controller's relayed copy of a stamp already taken is
+        # dropped in _take); any other topic on its own name (the bundles, the statuses)
         names = (contract.own_name(t.name), t.name) if t.name in COMMANDS else (contract.own_name(t.name),)
         for name in names:
             self.subs.append((t.name, self.create_subscription(
@@ -220,7 +220,15 @@ class RecorderNode(Node):
             needed = [contract.SIMULATOR_NODE] if contract.SIMULATOR_NODE in pubs else []
             if not self._has_publishers(topic) or not node_support.hears(self, sub, needed):
                 return False
-        return True
+        # the public writers whose QoS and type hash the bag's bundled channels take (_channel)
+        return all(self._bundled_writers(t) for t in BUNDLED)
+
+    def _bundled_writers(self, topic: str) -> list:
+        """The simulator's public writer of a bundled topic (its relay's: the bytes the bundles
+        carry, with that writer's QoS and type hash), not any other node's on the name."""
+        relay = contract.relay_node(contract.SIMULATOR_NODE)
+        return [i for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+                if i.node_name == relay]
 
     def _acknowledge(self, now: float, closed: bool = False) -> None:
         self._ack.data = [self.bundles if t == contract.RECORD_BUNDLE else self.counts[t] for t in ACKED] + \
@@ -328,9 +336,9 @@ class RecorderNode(Node):
             t = contract.topic(topic)
             # the offered QoS of the walk's own writer, else of the public one (a bundled
             # topic's: the relay's; a foreign controller's)
-            own = [] if topic in BUNDLED else \
-                self.get_publishers_info_by_topic(self.resolve_topic_name(contract.own_name(topic)))
-            infos = own or self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
+            infos = self._bundled_writers(topic) if topic in BUNDLED else \
+                self.get_publishers_info_by_topic(self.resolve_topic_name(contract.own_name(topic))) \
+                or self.get_publishers_info_by_topic(self.resolve_topic_name(topic))
             profiles = [node_support.qos_dict(i.qos_profile) for i in infos] or [node_support.qos_dict(node_support.qos(topic))]
             type_hash = str(infos[0].topic_type_hash) if infos else ""
             ch = self.writer.add_topic(self.resolve_topic_name(topic), t.type,

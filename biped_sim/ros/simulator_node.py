@@ -77,7 +77,7 @@ class SimulatorNode(RelayOwner, Node):
 
     With ``biped_recorder`` in ``wait_for`` the walk follows the recorder's acknowledgement
     window (:class:`~biped_sim.ros.ack_window.AckWindow`): it pauses while the recorder is
-    ``depth / 2`` messages behind on a topic and ends (timeout) when the recorder has not
+    ``depth / 2`` behind on a stream (the bundles of ``_biped/record``, each command) and ends (timeout) when the recorder has not
     acknowledged for ``command_timeout``. No other reader can slow or stop it.
     """
 
@@ -101,6 +101,7 @@ class SimulatorNode(RelayOwner, Node):
                                               event_callbacks=node_support.NO_PUB_EVENTS) for t in OWN}
         self.published = {t: 0 for t in PUBLISHED}
         self.bundle = Bundle()
+        self._offers: list[tuple[str, bytes]] = []      # public copies of the open bundle
         # the step starts again, for our controller only (not counted: not recorded)
         self.step_start_pub = self.create_publisher(
             JointState, contract.STEP_START, node_support.qos(contract.STEP_START),
@@ -186,18 +187,20 @@ class SimulatorNode(RelayOwner, Node):
 
     # -- publishing --------------------------------------------------------------------
     def _pub(self, topic: str, msg) -> None:
-        """Publish ``topic``: a bundled one (``msg`` is CDR bytes) into the recorder's bundle
-        (the bundle first, when it is full) and, the heel strike, to our controller once the
-        bundle that holds it is sent; another on the walk's own writer. Then queue a relayed
-        one for the public writer."""
+        """Publish ``topic``. A bundled one (``msg`` is CDR bytes) goes into the recorder's
+        bundle (the bundle first, when it is full), and to the public relay only once the bundle
+        that holds it is sent, so that no controller, ours or a foreign one, can answer a
+        question the recorder has not got first; the heel strike then goes to our controller
+        on its own writer. Another topic goes out on the walk's own writer at once."""
+        self.published[topic] += 1
         if topic in BUNDLED:
             self._send_bundle(self.bundle.add(topic, msg, time.time_ns()))
+            self._offers.append((topic, msg))
             if topic in self.pubs:          # asked of the controller: the recorder has it first
                 self.flush_bundle()
-        if topic in self.pubs and not \
-                node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn):
+                node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn)
             return
-        self.published[topic] += 1
+        node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn)
         if topic in RELAYED:
             self.relay.offer(topic, msg)
 
@@ -206,10 +209,16 @@ class SimulatorNode(RelayOwner, Node):
         self._send_bundle(self.bundle.take())
 
     def _send_bundle(self, data: Optional[bytes]) -> None:
-        if data is not None and node_support.publish_or_report(
-                self.pubs[contract.RECORD_BUNDLE], data, self._publish_failed, self._warn) \
-                and self.window is not None:
+        """Send a bundle to the recorder, then its messages' public copies to the relay."""
+        if data is None:
+            return
+        if node_support.publish_or_report(self.pubs[contract.RECORD_BUNDLE], data,
+                                          self._publish_failed, self._warn) and self.window is not None:
             self.window.count(contract.RECORD_BUNDLE)
+        offer = self.relay.offer
+        for topic, msg in self._offers:
+            offer(topic, msg)
+        self._offers.clear()
 
     def _publish_failed(self, why: str) -> None:
         """A publish failed (never expected with keep_last writers): the run ends with the reason."""
@@ -401,6 +410,12 @@ class SimulatorNode(RelayOwner, Node):
         self.window.ack(ack, time.monotonic())
         if self.finished:
             return
+        unknown = sorted(set(self.window.windows) - set(ack.counts))
+        if unknown:                         # its counts would never open the window
+            self.finish(ERROR, "error", f"{contract.RECORDER_NODE} acknowledges "
+                        f"{', '.join(sorted(ack.counts)) or 'nothing'}, not {', '.join(unknown)}: "
+                        "a recorder of another version of the stack; run the same version on every host")
+            return
         if ack.closed and self.seq.phase != Phase.WAITING:
             self.stop(f"{contract.RECORDER_NODE} closed its bag")
         elif self.seq.phase == Phase.PACING and self.window.blocked_since is not None \
@@ -463,7 +478,7 @@ class SimulatorNode(RelayOwner, Node):
             self.finish(ERROR, "timeout", f"step {self.seq.k}: no acknowledgement from "
                         f"{contract.RECORDER_NODE} within {self.window.timeout:g} s "
                         f"(command_timeout, at least {ACK_MIN_TIMEOUT_S:g} s) with "
-                        f"{sum(self.window.outstanding().values())} messages outstanding (the "
+                        f"{self.window.outstanding()} outstanding (bundles, commands; the "
                         "recorder died, stalled or cannot be reached)")
 
     def _warn_if_late(self, now: float, phase: Phase) -> None:

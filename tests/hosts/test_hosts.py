@@ -3,7 +3,7 @@ killed peers, packet loss. Run with ``make test-hosts`` (root; not part of ``mak
 
 Host a: ``biped-record``; host b: ``biped-controller``; host c: ``biped-sim`` (tests/hosts/stack.py).
 Domain ids: 60 (subnet walk), 61 (static-peers walk), 62 (link down 3 s), 63 (link down 15 s),
-64 (controller killed), 65 (recorder killed), 66 (packet loss); 69 is scripts/bench_hosts.py's.
+64 (controller killed), 65 (recorder killed), 66 (packet loss on the controller's link), 67 (on the recorder's); 69 is scripts/bench_hosts.py's.
 Faults are timed by the walk's own progress (UDP datagrams received on the recorder's host), and
 every fault is checked to have happened mid-walk from the bag's step_summary receive times.
 """
@@ -256,24 +256,27 @@ def test_recorder_killed(stack):
 
 
 # -- outcome 6: packet loss -----------------------------------------------------------------
-def test_packet_loss_10_percent(stack):
-    """10% loss on the controller's link (each direction) for 10 s mid-walk: all exit 0,
-    nothing lost, and the filter really dropped about 10% of that link's packets."""
+@pytest.mark.parametrize("host,domain", [("b", 66), ("a", 67)], ids=["controller", "recorder"])
+def test_packet_loss_10_percent(stack, host, domain):
+    """10% loss on the controller's link (each direction), or on the recorder's, where the
+    simulator's bundles arrive (each a datagram of several IP fragments: losing one loses the
+    datagram, repaired from the writer's history), for 10 s mid-walk: all exit 0, nothing
+    lost, and the filter really dropped about 10% of that link's packets."""
     steps = 80
-    s = stack(66, Walk(steps=steps, params=PACED, command_timeout=COMMAND_TIMEOUT))
+    s = stack(domain, Walk(steps=steps, params=PACED, command_timeout=COMMAND_TIMEOUT))
     s.wait_walking(12)
     s.mark("loss")
-    s.net.loss("b", 0.10)
+    s.net.loss(host, 0.10)
     _hold(10.0, s)
-    dropped, seen = s.net.dropped("b"), s.net.clsact_packets("b")
-    s.net.clear_loss("b")
+    dropped, seen = s.net.dropped(host), s.net.clsact_packets(host)
+    s.net.clear_loss(host)
     s.mark("clear")
-    print(f"loss: the filter dropped {dropped} of {seen} packets on the controller's link")
+    print(f"loss: the filter dropped {dropped} of {seen} packets on host {host}'s link")
     _exit_codes_ok(s, WALK_DEADLINE)
     assert_complete_bag(s.bag, steps)
     before, during, after = _steps_around(s, "loss", "clear")
     print(f"loss: steps {before} before, {during} during the 10 s of loss, {after} after")
     assert before >= 1 and after >= 1, f"not mid-walk: {before} steps before, {after} after"
     # about 10% of the link's packets: within 4.5 binomial standard deviations
-    assert seen >= 100, f"only {seen} packets crossed the controller's link in 10 s"
+    assert seen >= 100, f"only {seen} packets crossed host {host}'s link in 10 s"
     assert abs(dropped / seen - 0.10) <= 4.5 * (0.09 / seen) ** 0.5, (dropped, seen)

@@ -34,8 +34,8 @@ def _stack(ctx, path, settings, params=PAPER):
 
 
 def test_more_samples_per_step_than_the_window_pause_and_lose_nothing(tmp_path):
-    """10 kHz: about 12,500 joint_states and as many /clock per step, some 43 bundles of
-    ``_biped/record`` (bundle.MAX_BYTES each), more than the window of 32 bundles, within one
+    """10 kHz: about 12,500 joint_states and as many /clock per step, some 250 bundles of
+    ``_biped/record`` (bundle.MAX_BYTES each), more than their window of 128, within one
     callback of the simulator (before the window, a keep_all history of 5000 deadlocked the
     lockstep, issue 10; 4 kHz no longer filled the window once the samples went in bundles)."""
     from biped_sim.ros import bundle
@@ -44,8 +44,8 @@ def test_more_samples_per_step_than_the_window_pause_and_lose_nothing(tmp_path):
               domain_id=24, progress=False, stop=node_support.StopFlag())
     assert rep.state == "done" and rep.steps_walked == 2, rep
     per_step = rep.published[contract.JOINT_STATES] / 2
-    # a swing sample is a joint_states (124 bytes) and a /clock (12), each with a 14-byte record head
-    per_step_bytes = per_step * (124 + 12 + 2 * 14)
+    # a swing sample is a joint_states (124 bytes) and a /clock (12), each with a record head
+    per_step_bytes = per_step * (124 + 12 + 2 * bundle._RECORD.size)
     assert per_step_bytes > contract.topic(contract.RECORD_BUNDLE).window * bundle.MAX_BYTES, rep.published
     assert rep.recorded == {**rep.recorded, **rep.published}, (rep.published, rep.recorded)
     bag = open_bag(path)
@@ -111,12 +111,14 @@ def test_a_recorder_that_closes_stops_the_walk_and_the_bag_has_the_nodes_paramet
 
 def test_a_slow_time_scale_walks_and_records_everything(tmp_path):
     """Issue 10 item 5: ``run --gravity 1e-3`` (in range) ended in a false "the controller
-    died": sqrt(l/g) = 31.6 s per t_n gives about 6,000 joint_states per step at 50 Hz, three
-    times the topic's window. Domain 106."""
+    died": sqrt(l/g) = 31.6 s per t_n gives about 6,000 joint_states per step at 50 Hz, some
+    125 bundles of ``_biped/record`` a step, about their window of 128. Domain 106."""
+    from biped_sim.ros import bundle
     path = str(tmp_path / "slow.mcap")
     params = WalkerParams(gravity=1e-3, torque_law="exact")
     rep = run(params, RunSettings(steps=2, marker_rate=0.0), bag=path, domain_id=106,
               progress=False, stop=node_support.StopFlag())
     assert rep.state == "done" and rep.steps_walked == 2, rep
-    assert rep.published[contract.JOINT_STATES] / 2 > 2 * contract.topic(contract.JOINT_STATES).window
+    per_step_bytes = rep.published[contract.JOINT_STATES] / 2 * (124 + 12 + 2 * bundle._RECORD.size)
+    assert per_step_bytes > contract.topic(contract.RECORD_BUNDLE).window * bundle.MAX_BYTES / 2
     assert rep.recorded == {**rep.recorded, **rep.published}, (rep.published, rep.recorded)

@@ -128,8 +128,9 @@ def test_the_second_copy_of_a_command_is_dropped_and_memory_stays_bounded():
 
 def test_the_commands_are_relayed_by_the_controller_and_the_acknowledgements_are_hidden():
     """Every writer the walk waits on serves no foreign reader: the recorder's acknowledgements
-    have only a hidden name, and the controller's commands, like the simulator's busy topics,
-    have the walk's own hidden copy beside the relay's public one."""
+    have only a hidden name, the controller's commands and the heel strikes have the walk's
+    own hidden copy beside the relay's public one, and the simulator's busy topics reach the
+    recorder in its bundles only (no per-message hidden copy)."""
     assert contract.RECORDER_ACK.startswith(contract.INTERNAL_NS + "/")
     assert contract.relayed_topics(contract.CONTROLLER_NODE) == (contract.HIP_TORQUE_CMD,
                                                                 contract.HEEL_IMPULSE_CMD)
@@ -137,4 +138,7 @@ def test_the_commands_are_relayed_by_the_controller_and_the_acknowledgements_are
         contract.JOINT_STATES, contract.CLOCK, contract.HEEL_STRIKE, contract.STEP_SUMMARY,
         contract.MARKERS}
     assert contract.own_name(contract.HIP_TORQUE_CMD) == "_biped/hip_torque_cmd"
+    assert contract.own_name(contract.HEEL_STRIKE) == "_biped/heel_strike"
+    assert [contract.own_name(t) for t in contract.bundled_topics() if t != contract.HEEL_STRIKE] == \
+        [contract.JOINT_STATES, contract.CLOCK, contract.STEP_SUMMARY, contract.MARKERS]
     assert contract.relay_node(contract.CONTROLLER_NODE) == "biped_controller_public"
