@@ -49,7 +49,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
 import numpy as np
-import yaml
 
 from biped_sim.bag import contract
 from biped_sim.bag.reader import open_bag
@@ -238,17 +237,8 @@ WALK_TIMEOUT_S = 900.0
 WALK_ATTEMPTS = 2
 
 
-@dataclass
-class Recorded:
-    """What ``biped-walk run --json`` reported of a recorded walk."""
-    state: str
-    steps_walked: int
-    message: str
-    wall_s: float
-
-
 def record(name: str, bag: str, steps: int, *, domain_id: int = 0, publish_rate: float = 100.0,
-           marker_rate: float = 0.0, log: Callable[[str], None] = lambda s: sys.stderr.write(s + "\n")) -> Recorded:
+           marker_rate: float = 0.0, log: Callable[[str], None] = lambda s: sys.stderr.write(s + "\n")):
     """Walk scenario ``name`` through the ROS nodes, recording to ``bag``: one ``biped-walk
     run`` process (one process mode) per walk. CI once saw ``figures`` hang after a walk whose
     bag was complete, before the next walk's bag existed (the ROS 2 teardown of the
@@ -256,25 +246,26 @@ def record(name: str, bag: str, steps: int, *, domain_id: int = 0, publish_rate:
     ends a hang with the walk's own exit code and every thread's stack, its loop's guard a
     stuck walk), so a hang costs one walk's process, never every figure after it. A process
     that fails without a walk's outcome is reported (its stderr's tail) and run once more."""
+    from biped_sim.app.run import write_params_file
     settings = RunSettings(steps=steps, publish_rate=publish_rate, marker_rate=marker_rate)
-    values = {**scenario_params(name).as_dict(), **settings.as_dict()}
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix="biped_figures_", delete=False) as f:
-        yaml.safe_dump({"/**": {"ros__parameters": values}}, f)
-    argv = [sys.executable, "-m", "biped_sim.app.cli", "run", "--params-file", f.name, "--bag", bag,
+    params_file = write_params_file({"**": {**scenario_params(name).as_dict(), **settings.as_dict()}})
+    argv = [sys.executable, "-m", "biped_sim.app.cli", "run", "--params-file", params_file, "--bag", bag,
             "--overwrite", "--domain-id", str(domain_id), "--no-progress", "--json"]
     try:
         for attempt in range(1, WALK_ATTEMPTS + 1):
             why = _walk_process(argv, name)
-            if isinstance(why, Recorded):
+            if not isinstance(why, str):
                 return why
             log(f"figures: run {name}, attempt {attempt} of {WALK_ATTEMPTS}: {why}")
         raise FiguresError(f"run {name}: {why}")
     finally:
-        os.unlink(f.name)
+        os.unlink(params_file)
 
 
 def _walk_process(argv: list[str], name: str):
-    """One walk's process: its report when it walked (done, or fell), else why not (str)."""
+    """One walk's process: its report (a RunReport of what it printed) when it walked (done,
+    or fell), else why not (str)."""
+    from biped_sim.app.run import RunReport
     try:
         r = subprocess.run(argv, capture_output=True, text=True, timeout=WALK_TIMEOUT_S)
     except subprocess.TimeoutExpired:
@@ -291,8 +282,8 @@ def _walk_process(argv: list[str], name: str):
                            f"steps ({rep.get('message')})")
     if "stacks:" in r.stderr:               # a hung teardown, ended by the walk's bound
         sys.stderr.write(r.stderr)
-    return Recorded(str(rep["state"]), int(rep.get("steps_walked") or 0),
-                    str(rep.get("message") or ""), float(rep.get("wall_s") or 0.0))
+    return RunReport(state=str(rep["state"]), steps_walked=int(rep.get("steps_walked") or 0),
+                     message=str(rep.get("message") or ""), wall_s=float(rep.get("wall_s") or 0.0))
 
 
 # -- drawing helpers ----------------------------------------------------------------------------

@@ -293,7 +293,7 @@ def _run_processes(params, settings, bag, domain_id, bar, compression, stop, rep
         fd, scratch = tempfile.mkstemp(suffix=".mcap", prefix=_temp_prefix())
         os.close(fd)
         bag = scratch
-    params_file = _write_params_file(node_parameters(
+    params_file = write_params_file(node_parameters(
         params, settings, recorder=True,
         wait_for=[contract.FOXGLOVE_NODE] if report.foxglove else []))
     ctx = recorder = None
@@ -358,8 +358,10 @@ def _sweep_temp_files() -> None:
             pass
 
 
-def _write_params_file(per_node: dict[str, dict[str, Any]]) -> str:
-    """A temporary ``/**``-style params file (``/<node>: ros__parameters:``); its path."""
+def write_params_file(per_node: dict[str, dict[str, Any]]) -> str:
+    """A temporary params file (``/<node>: ros__parameters:`` per key of ``per_node``; ``**``
+    for every node), named after this process so that a sweep removes it once the process is
+    gone (:func:`_sweep_temp_files`); its path. The caller removes it."""
     tmp = tempfile.NamedTemporaryFile("w", suffix=".yaml", prefix=_temp_prefix(), delete=False)
     with tmp:
         yaml.safe_dump({f"/{n}": {"ros__parameters": v} for n, v in per_node.items()}, tmp)

@@ -196,13 +196,18 @@ class SimulatorNode(RelayOwner, Node):
         if topic in BUNDLED:
             self._send_bundle(self.bundle.add(topic, msg, time.time_ns()))
             self._offers.append((topic, msg))
-            if topic in self.pubs:          # asked of the controller: the recorder has it first
-                self.flush_bundle()
-                node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn)
+            if topic in self.pubs:          # the heel strike, for our controller
+                self._ask(self.pubs[topic], msg)
             return
         node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn)
         if topic in RELAYED:
             self.relay.offer(topic, msg)
+
+    def _ask(self, pub, msg) -> None:
+        """Send our controller a question (a step start, a heel strike) once the recorder has
+        it: the open bundle first, so the bag never logs the answer before the question."""
+        self.flush_bundle()
+        node_support.publish_or_report(pub, msg, self._publish_failed, self._warn)
 
     def flush_bundle(self) -> None:
         """Send the bundle of what was published since the last one (nothing if empty)."""
@@ -299,9 +304,12 @@ class SimulatorNode(RelayOwner, Node):
     def _writers(self, topic: str) -> list:
         """Every writer that carries ``topic``: the bundles (a bundled topic), the walk's own,
         and, for a relayed topic, the public one."""
-        return [self.pubs[t] for t in (contract.RECORD_BUNDLE,) if topic in BUNDLED] + \
-            [self.pubs[t] for t in (topic,) if t in self.pubs] + \
-            ([self.relay.pubs[topic]] if topic in RELAYED else [])
+        writers = [self.pubs[contract.RECORD_BUNDLE]] if topic in BUNDLED else []
+        if topic in self.pubs:
+            writers.append(self.pubs[topic])
+        if topic in RELAYED:
+            writers.append(self.relay.pubs[topic])
+        return writers
 
     def _commanders(self) -> set[str]:
         """The nodes publishing both commands, on the walk's own names or the public ones (a
@@ -331,8 +339,7 @@ class SimulatorNode(RelayOwner, Node):
         self._pub_clock(ns)
         data = self._joint_state(contract.JOINT_STATES, ns, seq.state, None)
         self._markers(ns, seq.state)
-        self.flush_bundle()                 # the recorder has the step start before the controller
-        node_support.publish_or_report(self.step_start_pub, data, self._publish_failed, self._warn)
+        self._ask(self.step_start_pub, data)
         self._restart_deadline()
 
     def _restart_deadline(self) -> None:
