@@ -240,6 +240,11 @@ class RunSettings(_Table):
     integrator_step: float = _param(0.05, "DOP853 fixed step of the cubic/nonlinear plants "
                                     "(the strike is located exactly regardless)", "t_n",
                                     1.0e-4, 0.5)
+    relay_rate: float = _param(500.0, "most messages per second (wall clock) of each topic the "
+                               "public relay sends foreign readers; above it a stream is "
+                               "thinned evenly and counted (relay_limited). The walk's own nodes "
+                               "and the bag get every message (0: no limit)", "1/s", 1.0, 1.0e9,
+                               zero_ok=True)
 
 
 def spec(name: str) -> dict[str, Any]:

@@ -7,15 +7,25 @@
  * call) removed that stall but took the GIL for every message and left the slow-reader rate
  * where it was (73.8 % of the rate without a reader). This thread takes no GIL at all.
  *
- * Relay(publish_fn, capacity, gather_s=0.0, batch=False)
+ * Relay(publish_fn, capacity, gather_s=0.0, batch=False, rate=0.0, burst=1)
  *   publish_fn  the address of rcl_publish_serialized_message (or any function of that
  *               signature: int f(const void *publisher, const rcutils_uint8_array_t *, void *))
  *   capacity    the queue's bound in messages; when full the oldest is dropped (keep_last)
  *   gather_s    after a wake-up from an empty queue, wait this long so that a burst is sent
  *               together: the reader's listener then wakes once per burst, not per message
  *   batch       run the thread under SCHED_BATCH: its wake-ups never preempt the walk
- * put(publisher_address, data) -> bool   queue a copy of the bytes (False once stopped)
- * stats() -> dict                        sent, dropped, failed, queued, busy_s
+ *   rate, burst a token bucket per publisher: at most `rate` messages a second (wall clock)
+ *               after a burst of `burst`; a message over it is not queued (counted as
+ *               limited). rate 0: no limit. A steady stream faster than `rate` is thinned
+ *               evenly (one message each time a token is due), not cut after `burst`
+ * put(publisher_address, data) -> bool   queue a copy of the bytes (False: stopped, or over
+ *                                        the publisher's rate)
+ * set_rate(rate, burst)                  new limits (every publisher's bucket starts full)
+ * route(index, publisher_address)        the publisher of a bundle's topic index (0: none)
+ * put_bundle(data) -> int                queue the records of a bundle (biped_sim/ros/bundle.py:
+ *                                        the CDR bytes of a std_msgs/UInt8MultiArray of records)
+ *                                        whose topic has a route; returns how many were queued
+ * stats() -> dict                        sent, dropped, limited, failed, queued, busy_s
  * live_threads() -> int                  relay threads still running in the process
  * stop(timeout_s=1.0) -> bool            send what is queued, end the thread; False when it
  *                                        is still inside a send after timeout_s: it then sends
@@ -43,6 +53,14 @@ typedef int (*publish_fn)(const void *publisher, const rc_uint8_array *msg, void
 
 typedef struct { void *publisher; size_t len; uint8_t *data; } item;
 
+/* a publisher's token bucket (tokens in units of 1e-9 message: integer arithmetic) */
+typedef struct { void *publisher; int64_t tokens, last_ns; } bucket;
+#define MAX_BUCKETS 32          /* public writers of one relay (a node has at most about 10) */
+#define MAX_ROUTES 16           /* topic indices of a bundle (bundle.BUNDLED: 5) */
+/* a bundle's head (bundle._HEAD) and a record's (bundle._RECORD), little-endian */
+#define BUNDLE_HEAD 16
+#define RECORD_HEAD 14
+
 /* What the thread uses. It lives apart from the Python object: a Relay collected while its
  * thread is still inside a send (a dead reader's port) leaves the state to the thread, which
  * frees it when the send returns. */
@@ -56,8 +74,13 @@ typedef struct {
     int orphaned;                       /* the Relay is gone: the thread frees the state */
     long gather_ns;
     publish_fn fn;
-    unsigned long long sent, dropped, failed;
+    unsigned long long sent, dropped, failed, limited;
     int64_t busy_since_ns;              /* CLOCK_MONOTONIC when the current send began; 0 idle */
+    int64_t rate_per_s;                 /* 0: no limit */
+    int64_t burst;                      /* bucket size, whole messages */
+    bucket buckets[MAX_BUCKETS];
+    int nbuckets;
+    void *routes[MAX_ROUTES];
 } relay_state;
 
 typedef struct {
@@ -108,6 +131,7 @@ static void *loop(void *arg) {
     sigset_t all;                       /* signals go to the Python threads, never here */
     sigfillset(&all);
     pthread_sigmask(SIG_BLOCK, &all, NULL);
+    pthread_setname_np(pthread_self(), "biped_relay");  /* named in top -H, /proc/PID/task */
     if (s->batch) {
         struct sched_param sp = {0};
         pthread_setschedparam(pthread_self(), SCHED_BATCH, &sp);
@@ -140,20 +164,22 @@ static void *loop(void *arg) {
 }
 
 static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
-    static char *names[] = {"publish_fn", "capacity", "gather_s", "batch", NULL};
+    static char *names[] = {"publish_fn", "capacity", "gather_s", "batch", "rate", "burst", NULL};
     unsigned long long fn;
-    Py_ssize_t cap;
-    double gather = 0.0;
+    Py_ssize_t cap, burst = 1;
+    double gather = 0.0, rate = 0.0;
     int batch = 0;
     if (r->s) {
         PyErr_SetString(PyExc_RuntimeError, "Relay is already initialised");
         return -1;
     }
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "Kn|dp", names, &fn, &cap, &gather, &batch))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "Kn|dpdn", names, &fn, &cap, &gather, &batch,
+                                     &rate, &burst))
         return -1;
-    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather < 1.0)) {
-        PyErr_SetString(PyExc_ValueError, "Relay needs a publish function, capacity >= 1 and "
-                        "0 <= gather_s < 1");
+    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather < 1.0) || !(rate >= 0.0 && rate <= 1e9)
+        || burst < 1 || burst > 1000000000) {
+        PyErr_SetString(PyExc_ValueError, "Relay needs a publish function, capacity >= 1, "
+                        "0 <= gather_s < 1, 0 <= rate <= 1e9 and 1 <= burst <= 1e9");
         return -1;
     }
     relay_state *s = calloc(1, sizeof(relay_state));
@@ -166,6 +192,10 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     s->fn = (publish_fn)(uintptr_t)fn;
     s->gather_ns = (long)(gather * 1e9);
     s->batch = batch;
+    s->rate_per_s = (int64_t)(rate + 0.5);
+    if (rate > 0.0 && s->rate_per_s < 1)
+        s->rate_per_s = 1;
+    s->burst = (int64_t)burst;
     s->running = 1;
     pthread_mutex_init(&s->mu, NULL);
     pthread_cond_init(&s->cv, NULL);
@@ -181,16 +211,83 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     return 0;
 }
 
+/* called with s->mu held: may `publisher` send one more message now (its token bucket)? */
+static int admit(relay_state *s, void *publisher, int64_t now) {
+    if (s->rate_per_s == 0)
+        return 1;
+    const int64_t full = s->burst * 1000000000LL;
+    bucket *b = NULL;
+    for (int i = 0; i < s->nbuckets; i++)
+        if (s->buckets[i].publisher == publisher) { b = &s->buckets[i]; break; }
+    if (!b) {
+        if (s->nbuckets == MAX_BUCKETS)
+            return 1;                   /* more writers than a node has: unlimited */
+        b = &s->buckets[s->nbuckets++];
+        b->publisher = publisher;
+        b->tokens = full;               /* a new writer starts with a whole burst */
+        b->last_ns = now;
+    }
+    int64_t elapsed = now - b->last_ns;
+    b->last_ns = now;
+    if (elapsed > 0) {                  /* refill: rate messages/s = rate * 1e-9 msg per ns */
+        int64_t room = (full - b->tokens) / s->rate_per_s + 1;
+        b->tokens = elapsed >= room ? full : b->tokens + elapsed * s->rate_per_s;
+        if (b->tokens > full)
+            b->tokens = full;
+    }
+    if (b->tokens < 1000000000LL) {
+        s->limited++;
+        return 0;
+    }
+    b->tokens -= 1000000000LL;
+    return 1;
+}
+
+/* called with s->mu held: queue a copy of len bytes at buf for publisher; 0 when out of
+ * memory (the message is then dropped and counted) */
+static int enqueue(relay_state *s, void *publisher, const char *buf, size_t len) {
+    uint8_t *copy = malloc(len ? len : 1);
+    if (!copy) {
+        s->dropped++;
+        return 0;
+    }
+    memcpy(copy, buf, len);
+    if (s->count == s->cap) {               /* full: drop the oldest, as a keep_last writer */
+        free(s->ring[s->head].data);
+        s->head = (s->head + 1) % s->cap;
+        s->count--;
+        s->dropped++;
+    }
+    item *slot = &s->ring[(s->head + s->count) % s->cap];
+    slot->publisher = publisher;
+    slot->len = len;
+    slot->data = copy;
+    s->count++;
+    return 1;
+}
+
+/* called with s->mu held, after queueing: wake the thread once per burst, never while it sends */
+static void wake(relay_state *s) {
+    if (s->idle && s->count > 0) {
+        s->idle = 0;
+        pthread_cond_signal(&s->cv);
+    }
+}
+
+static relay_state *state_of(Relay *r) {
+    if (!r->s)
+        PyErr_SetString(PyExc_RuntimeError, "Relay is not initialised");
+    return r->s;
+}
+
 static PyObject *Relay_put(Relay *r, PyObject *const *args, Py_ssize_t n) {
-    relay_state *s = r->s;
     if (n != 2) {
         PyErr_SetString(PyExc_TypeError, "put(publisher_address, data) takes 2 arguments");
         return NULL;
     }
-    if (!s) {
-        PyErr_SetString(PyExc_RuntimeError, "Relay is not initialised");
+    relay_state *s = state_of(r);
+    if (!s)
         return NULL;
-    }
     void *publisher = PyLong_AsVoidPtr(args[0]);
     if (!publisher) {
         if (!PyErr_Occurred())
@@ -201,48 +298,113 @@ static PyObject *Relay_put(Relay *r, PyObject *const *args, Py_ssize_t n) {
     Py_ssize_t len;
     if (PyBytes_AsStringAndSize(args[1], &buf, &len) < 0)
         return NULL;
-    uint8_t *copy = malloc(len ? (size_t)len : 1);
-    if (!copy)
-        return PyErr_NoMemory();
-    memcpy(copy, buf, (size_t)len);
+    int64_t now = now_ns();
     pthread_mutex_lock(&s->mu);
-    if (!s->running) {
-        pthread_mutex_unlock(&s->mu);
-        free(copy);
-        Py_RETURN_FALSE;
-    }
-    if (s->count == s->cap) {               /* full: drop the oldest, as a keep_last writer */
-        free(s->ring[s->head].data);
-        s->head = (s->head + 1) % s->cap;
-        s->count--;
-        s->dropped++;
-    }
-    item *slot = &s->ring[(s->head + s->count) % s->cap];
-    slot->publisher = publisher;
-    slot->len = (size_t)len;
-    slot->data = copy;
-    s->count++;
-    if (s->idle) {                          /* one wake-up per burst, none while it sends */
-        s->idle = 0;
-        pthread_cond_signal(&s->cv);
-    }
+    int queued = s->running && admit(s, publisher, now) && enqueue(s, publisher, buf, (size_t)len);
+    wake(s);
     pthread_mutex_unlock(&s->mu);
-    Py_RETURN_TRUE;
+    return PyBool_FromLong(queued);
+}
+
+static PyObject *Relay_route(Relay *r, PyObject *args) {
+    int index;
+    PyObject *address;
+    if (!PyArg_ParseTuple(args, "iO", &index, &address))
+        return NULL;
+    relay_state *s = state_of(r);
+    if (!s)
+        return NULL;
+    if (index < 0 || index >= MAX_ROUTES) {
+        PyErr_Format(PyExc_ValueError, "route: topic index %d is not in [0, %d)", index, MAX_ROUTES);
+        return NULL;
+    }
+    void *publisher = PyLong_AsVoidPtr(address);
+    if (!publisher && PyErr_Occurred())
+        return NULL;
+    pthread_mutex_lock(&s->mu);
+    s->routes[index] = publisher;
+    pthread_mutex_unlock(&s->mu);
+    Py_RETURN_NONE;
+}
+
+static PyObject *Relay_set_rate(Relay *r, PyObject *args) {
+    double rate;
+    Py_ssize_t burst;
+    if (!PyArg_ParseTuple(args, "dn", &rate, &burst))
+        return NULL;
+    relay_state *s = state_of(r);
+    if (!s)
+        return NULL;
+    if (!(rate >= 0.0 && rate <= 1e9) || burst < 1 || burst > 1000000000) {
+        PyErr_SetString(PyExc_ValueError, "set_rate needs 0 <= rate <= 1e9 and 1 <= burst <= 1e9");
+        return NULL;
+    }
+    pthread_mutex_lock(&s->mu);
+    s->rate_per_s = rate > 0.0 && rate < 1.0 ? 1 : (int64_t)(rate + 0.5);
+    s->burst = (int64_t)burst;
+    s->nbuckets = 0;                    /* every writer starts again with a whole burst */
+    pthread_mutex_unlock(&s->mu);
+    Py_RETURN_NONE;
+}
+
+static uint32_t le32(const unsigned char *p) {
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
+
+/* the records of a bundle's CDR bytes (bundle.py's format), each with its topic index and
+ * payload; -1 with a Python error when the bytes are not a bundle */
+static Py_ssize_t put_records(relay_state *s, const unsigned char *d, Py_ssize_t len, int64_t now) {
+    if (len < BUNDLE_HEAD || le32(d + 4) != 0 || le32(d + 12) > (uint64_t)(len - BUNDLE_HEAD)) {
+        PyErr_Format(PyExc_ValueError, "put_bundle: %zd bytes are not a bundle", len);
+        return -1;
+    }
+    const unsigned char *at = d + BUNDLE_HEAD, *end = at + le32(d + 12);
+    Py_ssize_t queued = 0;
+    while (at < end) {
+        if (end - at < RECORD_HEAD || le32(at + 2) > (uint64_t)(end - at - RECORD_HEAD)) {
+            PyErr_Format(PyExc_ValueError, "put_bundle: a record cut at byte %zd", at - d);
+            return -1;
+        }
+        unsigned index = (unsigned)at[0] | (unsigned)at[1] << 8;
+        size_t size = le32(at + 2);
+        void *publisher = index < MAX_ROUTES ? s->routes[index] : NULL;
+        if (publisher && admit(s, publisher, now))
+            queued += enqueue(s, publisher, (const char *)at + RECORD_HEAD, size);
+        at += RECORD_HEAD + size;
+    }
+    return queued;
+}
+
+static PyObject *Relay_put_bundle(Relay *r, PyObject *data) {
+    relay_state *s = state_of(r);
+    if (!s)
+        return NULL;
+    char *buf;
+    Py_ssize_t len;
+    if (PyBytes_AsStringAndSize(data, &buf, &len) < 0)
+        return NULL;
+    int64_t now = now_ns();
+    pthread_mutex_lock(&s->mu);
+    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, len, now) : 0;
+    wake(s);
+    pthread_mutex_unlock(&s->mu);
+    return queued < 0 ? NULL : PyLong_FromSsize_t(queued);
 }
 
 static PyObject *Relay_stats(Relay *r, PyObject *unused) {
     relay_state *s = r->s;
     if (!s)
-        return Py_BuildValue("{sisisisisd}", "sent", 0, "dropped", 0, "failed", 0, "queued", 0,
-                             "busy_s", 0.0);
+        return Py_BuildValue("{sisisisisisd}", "sent", 0, "dropped", 0, "limited", 0, "failed", 0,
+                             "queued", 0, "busy_s", 0.0);
     pthread_mutex_lock(&s->mu);
     unsigned long long sent = s->sent, dropped = s->dropped, failed = s->failed;
+    unsigned long long limited = s->limited;
     Py_ssize_t queued = (Py_ssize_t)s->count;
     int64_t busy = s->busy_since_ns;
     pthread_mutex_unlock(&s->mu);
     double busy_s = busy ? (double)(now_ns() - busy) / 1e9 : 0.0;
-    return Py_BuildValue("{sKsKsKsnsd}", "sent", sent, "dropped", dropped, "failed", failed,
-                         "queued", queued, "busy_s", busy_s);
+    return Py_BuildValue("{sKsKsKsKsnsd}", "sent", sent, "dropped", dropped, "limited", limited,
+                         "failed", failed, "queued", queued, "busy_s", busy_s);
 }
 
 static PyObject *Relay_stop(Relay *r, PyObject *args) {
@@ -306,9 +468,17 @@ static void Relay_dealloc(Relay *r) {
 
 static PyMethodDef Relay_methods[] = {
     {"put", (PyCFunction)(void (*)(void))Relay_put, METH_FASTCALL,
-     "put(publisher_address, data): queue a copy of the CDR bytes; False once stopped"},
+     "put(publisher_address, data): queue a copy of the CDR bytes; False once stopped or over "
+     "the publisher's rate"},
+    {"set_rate", (PyCFunction)Relay_set_rate, METH_VARARGS,
+     "set_rate(rate, burst): a new token bucket for every publisher (rate 0: no limit)"},
+    {"route", (PyCFunction)Relay_route, METH_VARARGS,
+     "route(index, publisher_address): the publisher of a bundle's topic index (0: none)"},
+    {"put_bundle", (PyCFunction)Relay_put_bundle, METH_O,
+     "put_bundle(data): queue the routed records of a bundle's CDR bytes; how many were queued"},
     {"stats", (PyCFunction)Relay_stats, METH_NOARGS,
-     "stats(): sent, dropped (queue full), failed (rcl error), queued, busy_s (current send)"},
+     "stats(): sent, dropped (queue full), limited (over the rate), failed (rcl error), queued, "
+     "busy_s (current send)"},
     {"stop", (PyCFunction)Relay_stop, METH_VARARGS,
      "stop(timeout_s=1.0): send what is queued, end the thread; False when still sending"},
     {NULL, NULL, 0, NULL}

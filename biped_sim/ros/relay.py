@@ -32,11 +32,12 @@ matches mid-step gets the messages from the next step start on.
 from __future__ import annotations
 
 import ctypes
+import math
 import time
 from typing import Iterable, Optional
 
 from biped_sim.bag import contract
-from biped_sim.ros import node_support
+from biped_sim.ros import bundle, node_support
 
 #: messages the relay's queue holds before it drops the oldest (about 40 steps of the paper's
 #: walk: a stuck send loses foreign readers at most this much, and memory stays bounded)
@@ -51,6 +52,14 @@ GATHER_S = 0.001
 NAME_GRACE_S = 5.0
 #: s :meth:`PublicRelay.close` waits for the thread to send what is queued
 CLOSE_TIMEOUT_S = 1.0
+#: s of a writer's rate its token bucket holds: a burst faster than the rate, up to this much of
+#: it, goes out whole (a paced tick's samples), a steady stream above it is thinned evenly
+BURST_S = 0.05
+
+
+def burst_for(rate: float) -> int:
+    """The token bucket's size for ``rate`` messages/s (:data:`BURST_S` of it, at least 1)."""
+    return max(1, math.ceil(rate * BURST_S))
 
 
 def _load():
@@ -78,7 +87,7 @@ class PublicRelay:
     of their own) and the thread that feeds them."""
 
     def __init__(self, node, topics: Iterable[str], *, readers_of_both: Iterable[str] = (),
-                 capacity: int = CAPACITY, gather_s: float = GATHER_S):
+                 capacity: int = CAPACITY, gather_s: float = GATHER_S, rate: float = 0.0):
         import rclpy
         self._ctx = node_support.init_context([], node.context.get_domain_id())
         try:
@@ -92,11 +101,15 @@ class PublicRelay:
                              node_support.qos(t), event_callbacks=node_support.NO_PUB_EVENTS)
                          for t in topics}
             self._address = {t: p.handle.pointer for t, p in self.pubs.items()}
-            self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True)
+            self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True,
+                                         float(rate), burst_for(rate))
         except BaseException:
             node_support.teardown(self._ctx, [getattr(self, "node", None)])
             raise
         self._live: dict[str, bool] = dict.fromkeys(self.pubs, False)
+        #: the bundle's topic index of each relayed bundled topic (offer_bundle routes them)
+        self._index = {t: i for i, t in enumerate(bundle.BUNDLED) if t in self.pubs}
+        self._bundled_live = False
         #: the stack's nodes that read these topics on both names (not foreign readers)
         self._ours = frozenset(readers_of_both)
         self._matched: dict[str, int] = dict.fromkeys(self.pubs, 0)
@@ -113,10 +126,10 @@ class PublicRelay:
         come later than the match) counts after :data:`NAME_GRACE_S`, and the graph is asked
         when a writer's matched count changed and while a reader is unnamed."""
         if not self._ours:
-            for t, p in self.pubs.items():
-                self._live[t] = p.get_subscription_count() > 0
+            self.set_live({t: p.get_subscription_count() > 0 for t, p in self.pubs.items()})
             return
         now = time.monotonic()
+        live = {}
         for t, p in self.pubs.items():
             n = p.get_subscription_count()
             changed = n != self._matched[t]
@@ -133,15 +146,37 @@ class PublicRelay:
                 settled = (unknown == 0 and len(names) == n) or now - self._since[t] > NAME_GRACE_S
                 self._named[t] = (ours, foreign, settled)
             # a matched reader the names do not account for counts after the grace
-            self._live[t] = foreign > 0 or (n > ours + foreign and now - self._since[t] > NAME_GRACE_S)
+            live[t] = foreign > 0 or (n > ours + foreign and now - self._since[t] > NAME_GRACE_S)
+        self.set_live(live)
+
+    def set_live(self, live: dict[str, bool]) -> None:
+        """Which public writers have a foreign reader: only theirs are queued (by
+        :meth:`offer`, and the bundled topics by :meth:`offer_bundle`)."""
+        for t, on in live.items():
+            if on != self._live[t] and t in self._index:
+                self._thread.route(self._index[t], self._address[t] if on else 0)
+            self._live[t] = on
+        self._bundled_live = any(self._live[t] for t in self._index)
 
     def offer(self, topic: str, data: bytes) -> None:
         """Queue ``data`` (CDR bytes) for the public writer of ``topic``, if anyone reads it."""
         if self._live[topic]:
             self._put(self._address[topic], data)
 
+    def set_rate(self, rate: float) -> None:
+        """At most ``rate`` messages/s of each topic from now on (0: no limit)."""
+        self._thread.set_rate(float(rate), burst_for(rate))
+
+    def offer_bundle(self, data: bytes) -> None:
+        """Queue the records of a bundle (:mod:`biped_sim.ros.bundle`, the bytes sent to the
+        recorder) whose topics have a foreign reader: one call per bundle, the records parsed
+        and queued in C."""
+        if self._bundled_live:
+            self._thread.put_bundle(data)
+
     def stats(self) -> dict:
-        """sent, dropped (the queue was full), failed (rcl refused), queued, busy_s."""
+        """sent, dropped (the queue was full), limited (over the rate), failed (rcl refused),
+        queued, busy_s."""
         return self._thread.stats()
 
     def close(self, timeout: float = CLOSE_TIMEOUT_S) -> Optional[str]:
@@ -170,11 +205,13 @@ class RelayOwner:
     relay: Optional[PublicRelay] = None         # None: the node's __init__ failed before it
 
     def relay_stats(self) -> dict:
-        """The final status' counts of the public copies: relay_sent, relay_dropped."""
+        """The final status' counts of the public copies: relay_sent, relay_dropped (the queue
+        was full), relay_limited (over the relay's rate)."""
         if self.relay is None:
             return {}
         stats = self.relay.stats()
-        return {"relay_sent": stats["sent"], "relay_dropped": stats["dropped"]}
+        return {"relay_sent": stats["sent"], "relay_dropped": stats["dropped"],
+                "relay_limited": stats["limited"]}
 
     def destroy_node(self):
         why = self.relay.close() if self.relay is not None else None

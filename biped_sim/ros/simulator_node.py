@@ -101,7 +101,6 @@ class SimulatorNode(RelayOwner, Node):
                                               event_callbacks=node_support.NO_PUB_EVENTS) for t in OWN}
         self.published = {t: 0 for t in PUBLISHED}
         self.bundle = Bundle()
-        self._offers: list[tuple[str, bytes]] = []      # public copies of the open bundle
         # the step starts again, for our controller only (not counted: not recorded)
         self.step_start_pub = self.create_publisher(
             JointState, contract.STEP_START, node_support.qos(contract.STEP_START),
@@ -143,7 +142,7 @@ class SimulatorNode(RelayOwner, Node):
         self.clock_ns = 0
         self.walker_markers = WalkerMarkers()
         # last of what can fail: a failure above leaves no relay participant or thread behind
-        self.relay = PublicRelay(self, RELAYED)
+        self.relay = PublicRelay(self, RELAYED, rate=settings.relay_rate)
         self.publish_status(OK, "waiting", "waiting for the controller"
                             + (f" and {', '.join(self.wait_for)}" if self.wait_for else ""))
         self.echo.all(values, self._publish_failed)
@@ -181,6 +180,8 @@ class SimulatorNode(RelayOwner, Node):
         warm_up(params)        # a kernel this update needs first: 0.4-0.7 s, once
         settings = RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
         self.seq.request_update(params, settings)
+        if self.relay is not None and settings.relay_rate != self.get_parameter("relay_rate").value:
+            self.relay.set_rate(settings.relay_rate)
         changed = {k: v for k, v in values.items() if v != self.get_parameter(k).value}
         if changed:
             self.echo.changed(changed, self.seq.stamp_ns(self.seq.t_n), self._publish_failed)
@@ -195,7 +196,6 @@ class SimulatorNode(RelayOwner, Node):
         self.published[topic] += 1
         if topic in BUNDLED:
             self._send_bundle(self.bundle.add(topic, msg, time.time_ns()))
-            self._offers.append((topic, msg))
             if topic in self.pubs:          # the heel strike, for our controller
                 self._ask(self.pubs[topic], msg)
             return
@@ -220,10 +220,7 @@ class SimulatorNode(RelayOwner, Node):
         if node_support.publish_or_report(self.pubs[contract.RECORD_BUNDLE], data,
                                           self._publish_failed, self._warn) and self.window is not None:
             self.window.count(contract.RECORD_BUNDLE)
-        offer = self.relay.offer
-        for topic, msg in self._offers:
-            offer(topic, msg)
-        self._offers.clear()
+        self.relay.offer_bundle(data)
 
     def _publish_failed(self, why: str) -> None:
         """A publish failed (never expected with keep_last writers): the run ends with the reason."""

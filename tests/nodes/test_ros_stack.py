@@ -473,8 +473,11 @@ def test_a_foreign_reader_gets_the_public_copies_in_order_and_complete(tmp_path)
     try:
         path = str(tmp_path / "relay.mcap")
         # paced (real-time factor 10, about 3 s): the reader's listener keeps up on a loaded
-        # machine, so no sample can leave the writer's keep_last history unacknowledged
-        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=25, real_time_factor=10.0),
+        # machine, so no sample can leave the writer's keep_last history unacknowledged; no
+        # rate limit (joint_states and /clock come at 500/s, the default limit: a catch-up
+        # after a stall could go over it)
+        report = run(WalkerParams(torque_law="exact"),
+                     RunSettings(steps=25, real_time_factor=10.0, relay_rate=0.0),
                      bag=path, domain_id=116, progress=False, stop=_stop())
         assert report.state == "done", report.message
         want = {t: _bag_bytes(path, t) for t in contract.relayed_topics()}
@@ -489,6 +492,53 @@ def test_a_foreign_reader_gets_the_public_copies_in_order_and_complete(tmp_path)
             assert got == want[t][len(want[t]) - len(got):], f"{t}: {len(got)} of {len(want[t])}"
         # (how early it matched is discovery's business: a step start at the latest)
         assert len(reader.got[contract.STEP_SUMMARY]) >= 1
+    finally:
+        reader.close()
+
+
+def _final_statuses(path: str) -> dict:
+    """The last ``/diagnostics`` values of each node in the bag at ``path``."""
+    from biped_sim.bag.cdr import parse_diagnostic_array
+    finals = {}
+    for _t, _ty, _l, _p, data in iter_messages(path, ["/diagnostics"]):
+        for st in parse_diagnostic_array(bytes(data))[1]:
+            finals[st["name"]] = st["values"]
+    return finals
+
+
+def _is_subsequence(got: list, of: list) -> bool:
+    it = iter(of)
+    return all(any(g == x for x in it) for g in got)
+
+
+def test_over_its_rate_the_relay_thins_a_foreign_readers_stream_and_the_bag_keeps_all(tmp_path):
+    """Unpaced, joint_states and /clock go out at thousands a second: a foreign reader gets at
+    most ``relay_rate`` (the default, 500/s) of each, every one of them a message of the bag,
+    byte for byte and in order; the simulator's final status counts the rest as
+    ``relay_limited``; the bag has every message. Domain 169."""
+    import time
+    from biped_sim.model.params import spec
+    assert spec("relay_rate")["default"] == 500.0
+    reader = _ForeignReader(169)
+    try:
+        path = str(tmp_path / "thin.mcap")
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=300), bag=path,
+                     domain_id=169, progress=False, stop=_stop())
+        assert report.state == "done", report.message
+        assert report.recorded == report.published, (report.recorded, report.published)
+        final = _final_statuses(path)[contract.SIMULATOR_NODE]
+        limited = int(final["relay_limited"])
+        want = {t: _bag_bytes(path, t) for t in contract.relayed_topics()}
+        # the reader has taken all the relay sent (sent counts every queued message)
+        t_end = time.monotonic() + 30
+        while sum(map(len, reader.got.values())) < int(final["relay_sent"]):
+            assert time.monotonic() < t_end, (final, {t: len(g) for t, g in reader.got.items()})
+            time.sleep(0.02)
+        assert limited > 0, final
+        js = contract.JOINT_STATES
+        assert 1 <= len(reader.got[js]) < len(want[js]), (len(reader.got[js]), len(want[js]))
+        for t, got in reader.got.items():
+            assert _is_subsequence(got, want[t]), f"{t}: {len(got)} not a subsequence of the bag's"
     finally:
         reader.close()
 
@@ -511,20 +561,16 @@ def test_a_stuck_public_relay_never_holds_the_walk(tmp_path, monkeypatch):
     monkeypatch.setattr(relay_mod, "rcl_publish_serialized_address",
                         lambda: ctypes.cast(fn, ctypes.c_void_p).value)
     monkeypatch.setattr(relay_mod.PublicRelay, "refresh",
-                        lambda self: self._live.update(dict.fromkeys(self._live, True)))
+                        lambda self: self.set_live(dict.fromkeys(self._live, True)))
     try:
         path = str(tmp_path / "stuck.mcap")
-        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=120), bag=path,
-                     domain_id=117, progress=False, stop=_stop())
+        # no rate limit: every message offered reaches the queue
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=120, relay_rate=0.0),
+                     bag=path, domain_id=117, progress=False, stop=_stop())
         assert entered.is_set(), "the relay never had anything to send"
         assert report.state == "done", report.message
         assert report.recorded == report.published, (report.recorded, report.published)
-        finals = {}
-        for _t, _ty, _l, _p, data in iter_messages(path, ["/diagnostics"]):
-            from diagnostic_msgs.msg import DiagnosticArray
-            from rclpy.serialization import deserialize_message
-            for st in deserialize_message(bytes(data), DiagnosticArray).status:
-                finals[st.name] = {kv.key: kv.value for kv in st.values}
+        finals = _final_statuses(path)
         final = finals[contract.SIMULATOR_NODE]
         per_step = report.published[contract.JOINT_STATES] / 120
         assert int(final["relay_sent"]) == 0, final

@@ -139,6 +139,111 @@ def test_put_takes_an_address_and_bytes():
     assert sink.got == []
 
 
+@pytest.mark.parametrize("extra", [(-1.0, 1), (2e9, 1), (10.0, 0)])
+def test_a_bad_rate_or_burst_is_refused(extra):
+    with pytest.raises(ValueError, match="0 <= rate <= 1e9 and 1 <= burst"):
+        _relay.Relay(1, 10, 0.0, False, *extra)
+
+
+def test_over_the_rate_a_publisher_gets_its_burst_then_none():
+    """The token bucket: a publisher starts with ``burst`` messages; at 1 message/s a tight
+    loop of 500 puts (far under a second) gets exactly the burst through, per publisher; the
+    rest is not queued and is counted as limited."""
+    sink = Sink()
+    r = _relay.Relay(sink.address, 5000, 0.0, False, 1.0, 7)
+    took = [r.put(1 + i % 2, bytes([i % 256])) for i in range(1000)]
+    assert r.stop(10.0) is True
+    assert sum(took) == 14 and took[:14] == [True] * 14, took[:20]
+    st = r.stats()
+    assert (st["sent"], st["limited"], st["dropped"]) == (14, 986, 0), st
+    assert [p for p, _ in sink.got] == [1, 2] * 7
+
+
+def test_a_steady_stream_over_the_rate_is_thinned_evenly_not_cut():
+    """100 messages/s with a burst of 2, fed about 4x faster for about 0.6 s: never more than
+    the tokens the bucket can have earned (burst + rate x the loop's duration, both on
+    CLOCK_MONOTONIC), and the messages that went out come from the whole stream (a bucket
+    that only cut after the burst would have sent the first two only)."""
+    import time
+    sink = Sink()
+    r = _relay.Relay(sink.address, 5000, 0.0, False, 100.0, 2)
+    took = []
+    t0 = time.monotonic()
+    for i in range(240):
+        took.append(r.put(1, i.to_bytes(4, "little")))
+        time.sleep(0.0025)
+    elapsed = time.monotonic() - t0
+    assert r.stop(10.0) is True
+    sent = [i for i, ok in enumerate(took) if ok]
+    assert len(sent) <= 2 + 100.0 * elapsed + 1, (len(sent), elapsed)
+    assert len(sent) >= 10 and sent[-1] >= 180, sent     # through to the stream's end
+    assert [int.from_bytes(d, "little") for _p, d in sink.got] == sent
+    assert r.stats()["limited"] == 240 - len(sent)
+
+
+def test_set_rate_lifts_or_sets_the_limit():
+    sink = Sink()
+    r = _relay.Relay(sink.address, 5000, 0.0, False, 1.0, 1)
+    assert [r.put(1, b"a"), r.put(1, b"b")] == [True, False]
+    r.set_rate(0.0, 1)                                  # no limit
+    assert all(r.put(1, b"c") for _ in range(100))
+    r.set_rate(1.0, 3)                                  # a fresh bucket: a whole burst
+    assert [r.put(1, b"d") for _ in range(5)] == [True] * 3 + [False] * 2
+    with pytest.raises(ValueError, match="set_rate needs"):
+        r.set_rate(-1.0, 1)
+    assert r.stop(10.0) is True
+    assert len(sink.got) == 1 + 100 + 3
+
+
+def _bundle_of(records):
+    from biped_sim.ros import bundle
+    b = bundle.Bundle(max_bytes=1 << 20)
+    for topic, data in records:
+        assert b.add(topic, data, 123) is None
+    return b.take()
+
+
+def test_put_bundle_queues_the_routed_records_byte_for_byte_in_order():
+    """A bundle's records (biped_sim/ros/bundle.py) go to the publisher routed for their
+    topic index, exactly their CDR bytes, in the bundle's order; unrouted topics are skipped;
+    a route set to 0 is off again."""
+    from biped_sim.ros import bundle
+    t = bundle.BUNDLED
+    recs = [(t[i % len(t)], bytes([i]) * (1 + i % 13)) for i in range(40)]
+    data = _bundle_of(recs)
+    sink = Sink()
+    r = _relay.Relay(sink.address, 5000)
+    assert r.put_bundle(data) == 0                      # nothing routed yet
+    r.route(0, 100)
+    r.route(2, 300)
+    assert r.put_bundle(data) == sum(1 for topic, _ in recs if topic in (t[0], t[2]))
+    r.route(2, 0)
+    assert r.put_bundle(data) == sum(1 for topic, _ in recs if topic == t[0])
+    assert r.stop(10.0) is True
+    want = [(100 if topic == t[0] else 300, d) for topic, d in recs if topic in (t[0], t[2])]
+    want += [(100, d) for topic, d in recs if topic == t[0]]
+    assert sink.got == want
+    # received over shared memory a bundle is padded to 4 bytes: the padding is ignored
+    r2 = _relay.Relay(sink.address, 10)
+    r2.route(0, 1)
+    assert r2.put_bundle(_bundle_of([(t[0], b"abc")]) + b"\0\0") == 1
+    assert r2.stop(10.0) is True
+
+
+@pytest.mark.parametrize("cut", [3, 17, -1])
+def test_put_bundle_refuses_bytes_that_are_not_a_bundle(cut):
+    from biped_sim.ros import bundle
+    data = _bundle_of([(bundle.BUNDLED[0], b"x" * 40)])
+    bad = data[:cut] if cut > 0 else data[:16] + b"\xff" * 4 + data[20:]
+    r = _relay.Relay(Sink().address, 10)
+    r.route(0, 1)
+    with pytest.raises(ValueError, match="put_bundle: "):
+        r.put_bundle(bad)
+    with pytest.raises(ValueError, match="topic index 16 is not in"):
+        r.route(16, 1)
+    assert r.stop(10.0) is True
+
+
 def test_rcl_publish_serialized_is_found_in_the_loaded_librcl():
     import rclpy  # noqa: F401  (loads librcl.so)
     from rclpy.impl.implementation_singleton import rclpy_implementation  # noqa: F401
@@ -167,6 +272,7 @@ def _fake_relay(names: list, matched: list, ours=("biped_simulator", "biped_reco
     r.pubs = {"hip_torque_cmd": pub}
     r._live, r._matched, r._since = {"hip_torque_cmd": False}, {"hip_torque_cmd": 0}, {"hip_torque_cmd": 0.0}
     r._named, r._ours = {"hip_torque_cmd": (0, 0, True)}, frozenset(ours)
+    r._index = {}                                # no bundled topic
     return r
 
 
