@@ -20,10 +20,22 @@ the node that publishes it (the simulator; the controller for its two commands):
   ``biped_controller_public``) on a context, and so a DDS participant, of their own: a send that
   crawls through a dead reader's shared-memory port then holds only that participant's
   transport, never the one the walk's own writers send to the recorder and the controller by.
-  The thread sends in bursts (it waits :data:`GATHER_S` after a wake-up) under ``SCHED_BATCH``, so neither it nor the readers it
-  wakes preempt the walk for every message. Its queue holds :data:`CAPACITY` messages; when a
-  stuck send lets it fill, the oldest is dropped, as a keep_last writer drops for a reader that
-  does not keep up (counted, in the node's final status).
+  The thread sends in bursts (it waits :data:`GATHER_S` after a wake-up) under ``SCHED_BATCH``,
+  so neither it nor the readers it wakes preempt the walk for every message. Its queue holds
+  :data:`CAPACITY` messages; when a stuck send lets it fill, the oldest is dropped, as a
+  keep_last writer drops for a reader that does not keep up (counted, in the node's final
+  status). The simulator hands it each bundle it sends the recorder whole
+  (:meth:`PublicRelay.offer_bundle`: the records are parsed and routed in C, one call per
+  bundle, not one per message).
+- at most ``rate`` messages a second of each public writer (the simulator's ``relay_rate``,
+  :class:`~biped_sim.model.params.RunSettings`: 500 by default; 0 is no limit), a token
+  bucket of :func:`burst_for` messages per writer: a paced tick's samples go out whole, a
+  faster stream is thinned evenly, and what is left out is counted (``relay_limited`` in the
+  final status). Unpaced, the walk makes about 25,000 ``joint_states`` a second; a foreign
+  reader costs the walk per message it is sent (the relay's send, and the reader's own
+  threads on the same two cores), and no display or ``ros2 topic echo`` uses more than a few
+  hundred a second. The walk's own nodes and the bag get every message. The controller's relay
+  has no limit: its two commands come once a step each.
 
 A public writer no foreign node subscribes to costs nothing: its count is read at every step
 start (:meth:`PublicRelay.refresh`), and a topic without a foreign subscriber is not queued. A reader that
@@ -116,6 +128,7 @@ class PublicRelay:
         self._since: dict[str, float] = dict.fromkeys(self.pubs, 0.0)     # the count changed
         self._named: dict[str, tuple[int, int, bool]] = dict.fromkeys(self.pubs, (0, 0, True))
         self._put = self._thread.put
+        self.rate = float(rate)                 # messages/s of each writer (0: no limit)
         self.closed = False
 
     def refresh(self) -> None:
@@ -166,6 +179,7 @@ class PublicRelay:
     def set_rate(self, rate: float) -> None:
         """At most ``rate`` messages/s of each topic from now on (0: no limit)."""
         self._thread.set_rate(float(rate), burst_for(rate))
+        self.rate = float(rate)
 
     def offer_bundle(self, data: bytes) -> None:
         """Queue the records of a bundle (:mod:`biped_sim.ros.bundle`, the bytes sent to the

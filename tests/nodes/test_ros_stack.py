@@ -161,6 +161,11 @@ def test_live_parameter_updates_are_validated():
         assert not bad.successful and "foot_mass" in bad.reason, bad   # cross-field: m < m_H
         good = node.set_parameters([Parameter("x0", value=-0.22)])[0]
         assert good.successful, good.reason
+        assert node.relay.rate == 500.0                                # the table's default
+        bad = node.set_parameters([Parameter("relay_rate", value=-1.0)])[0]
+        assert not bad.successful and "relay_rate" in bad.reason and node.relay.rate == 500.0
+        good = node.set_parameters([Parameter("relay_rate", value=0.0)])[0]
+        assert good.successful and node.relay.rate == 0.0, good.reason     # applied at once
         _assert_types_kept(node)
         node.destroy_node()
     finally:
