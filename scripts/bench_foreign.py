@@ -24,10 +24,12 @@ did not crash, walked every step, and lost nothing (and, for ``kill``, the reade
 and the run was still going when it was killed). Walk rate = steps walked / (last
 ``step_summary`` - first ``joint_states``, log times in the bag). The slow reader's ratio is
 the rate while it is attached: from the first step after it matched the walk's writers to the
-end, against the median rate of the reader-less runs over the same steps, per run, then the
-median (a reader started "before" still matches only once the walk's participants exist; a
-walk of 1000 steps now takes 2-3 s, and some ended before it matched). Targets: 0 crashes, 0
-missing, rate with the slow reader >= 90% of the rate without.
+end, against the mean rate of the reader-less runs just before and just after it over the
+same steps (the machine's speed drifts by 20-30 % over minutes: a run is compared with its
+neighbours), per run, then the median, per attach time and over both (a reader started
+"before" still matches only once the walk's participants exist; a walk of 1000 steps now
+takes 2-3 s, and some ended before it matched). Targets: 0 crashes, 0 missing, rate with the
+slow reader >= 90% of the rate without.
 
     .venv/bin/python scripts/bench_foreign.py [--runs 10] [--steps 1000] [--real-time 0]
         [--variants kill,stall,slow] [--modes one,processes] [--attach before,during]
@@ -450,29 +452,48 @@ def summary(results: list[Result]) -> list[str]:
 
 def attached_ratio(run: Result, none: list[Result]) -> Optional[float]:
     """The slow run's rate from the first step after its reader matched to its end, over the
-    median rate of the reader-less runs over the same steps (None: never matched, crashed)."""
+    mean rate of ``none`` (its reader-less neighbours) over the same steps (None: never
+    matched, crashed)."""
     k0 = run.attached_step
     if k0 is None or run.crashed or run.crosstalk:
         return None
     mine = run.rate_from(k0)
     theirs = [r for n in none if (r := n.rate_from(k0)) is not None]
-    return mine / statistics.median(theirs) if mine and theirs else None
+    return mine / statistics.mean(theirs) if mine and theirs else None
+
+
+def neighbours(results: list[Result], run: Result) -> list[Result]:
+    """The reader-less runs of ``run``'s mode just before and just after it. The machine's
+    speed drifts by 20-30 % over minutes (a shared host): a slow run is compared with the runs
+    made beside it, not with the median of the whole bench."""
+    i = results.index(run)
+
+    def usable(r: Result) -> bool:
+        return r.variant == "none" and r.mode == run.mode and bool(r.rate) and not r.crosstalk
+    before = next((r for r in reversed(results[:i]) if usable(r)), None)
+    after = next((r for r in results[i + 1:] if usable(r)), None)
+    return [r for r in (before, after) if r is not None]
+
+
+def run_ratios(results: list[Result], mode: str, attach: Optional[str] = None) -> tuple[list, int]:
+    """The :func:`attached_ratio` of each slow run of ``mode`` (and ``attach``, None: both),
+    and how many slow runs there were."""
+    runs = [r for r in results if r.variant == "slow" and r.mode == mode
+            and (attach is None or r.attach == attach)]
+    return [x for r in runs if (x := attached_ratio(r, neighbours(results, r))) is not None], len(runs)
 
 
 def rate_ratios(results: list[Result]) -> dict[str, tuple[Optional[float], int, int]]:
-    """Per mode and attach time: (the median of :func:`attached_ratio` over the slow runs,
-    runs with a ratio, runs); a run whose reader never matched, or that crashed, has none,
-    and then the ratio is n/a (the walk was not measured with a reader attached)."""
+    """Per mode and attach time, and per mode over both: (the median of the runs'
+    :func:`attached_ratio`, runs with a ratio, runs); a run whose reader never matched, or
+    that crashed, has none, and then the ratio is n/a (not measured with a reader attached)."""
     out = {}
     for m in MODES:
-        none = [r for r in results if r.variant == "none" and r.mode == m and r.rate
-                and not r.crosstalk]
-        for att in ("before", "during"):
-            runs = [r for r in results if r.variant == "slow" and r.mode == m and r.attach == att]
-            if runs:
-                ratios = [x for r in runs if (x := attached_ratio(r, none)) is not None]
-                out[f"{m}, attached {att}"] = (statistics.median(ratios) if ratios and len(ratios) == len(runs)
-                                               else None, len(ratios), len(runs))
+        for att in ("before", "during", None):
+            ratios, n = run_ratios(results, m, att)
+            if n:
+                out[f"{m}, attached {att or 'before or during'}"] = (
+                    statistics.median(ratios) if ratios and len(ratios) == n else None, len(ratios), n)
     return out
 
 
@@ -594,8 +615,11 @@ def main(argv=None) -> int:
                 print(line)
             ratios = rate_ratios(results)
             for mode, (ratio, n, runs) in ratios.items():
-                text = f"{100 * ratio:.1f}%" if ratio is not None else \
-                    f"n/a ({runs - n} of {runs} runs unmatched or crashed)"
+                each = run_ratios(results, *mode.split(", attached "))[0] \
+                    if "before or during" not in mode else []
+                text = (f"{100 * ratio:.1f}%" if ratio is not None else
+                        f"n/a ({runs - n} of {runs} runs unmatched or crashed)") + \
+                    (f" (runs: {', '.join(f'{100 * x:.1f}' for x in each)})" if each else "")
                 print(f"walk rate with a slow foreign reader attached / without, over the same "
                       f"steps ({mode}): {text} (target >= 90%)")
             kills = [r for r in results if r.variant == "kill"]
