@@ -22,9 +22,12 @@
  *                                        the publisher's rate)
  * set_rate(rate, burst)                  new limits (every publisher's bucket starts full)
  * route(index, publisher_address)        the publisher of a bundle's topic index (0: none)
- * put_bundle(data) -> int                queue the records of a bundle (biped_sim/ros/bundle.py:
+ * put_bundle(data, question=-1) -> int  queue the records of a bundle (biped_sim/ros/bundle.py:
  *                                        the CDR bytes of a std_msgs/UInt8MultiArray of records)
- *                                        whose topic has a route; returns how many were queued
+ *                                        whose topic has a route; the last record, when its topic
+ *                                        index is `question`, whatever its writer's rate (a step
+ *                                        start or a heel strike: a foreign controller answers it);
+ *                                        returns how many were queued
  * stats() -> dict                        sent, dropped, limited, failed, queued, busy_s
  * live_threads() -> int                  relay threads still running in the process
  * stop(timeout_s=1.0) -> bool            send what is queued, end the thread; False when it
@@ -351,9 +354,12 @@ static uint32_t le32(const unsigned char *p) {
     return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
 }
 
-/* the records of a bundle's CDR bytes (bundle.py's format), each with its topic index and
- * payload; -1 with a Python error when the bytes are not a bundle */
-static Py_ssize_t put_records(relay_state *s, const unsigned char *d, Py_ssize_t len, int64_t now) {
+/* queue the routed records of a bundle's CDR bytes (bundle.py's format); the last record, when
+ * its topic index is `question`, passes whatever its writer's rate (a question a controller
+ * must answer: never thinned). How many were queued; -1 with a Python error when the bytes are
+ * not a bundle */
+static Py_ssize_t put_records(relay_state *s, const unsigned char *d, Py_ssize_t len, int64_t now,
+                              int question) {
     if (len < BUNDLE_HEAD || le32(d + 4) != 0 || le32(d + 12) > (uint64_t)(len - BUNDLE_HEAD)) {
         PyErr_Format(PyExc_ValueError, "put_bundle: %zd bytes are not a bundle", len);
         return -1;
@@ -368,14 +374,20 @@ static Py_ssize_t put_records(relay_state *s, const unsigned char *d, Py_ssize_t
         unsigned index = (unsigned)at[0] | (unsigned)at[1] << 8;
         size_t size = le32(at + 2);
         void *publisher = index < MAX_ROUTES ? s->routes[index] : NULL;
-        if (publisher && admit(s, publisher, now))
+        const unsigned char *next = at + RECORD_HEAD + size;
+        int asked = next == end && (int)index == question;
+        if (publisher && (asked || admit(s, publisher, now)))
             queued += enqueue(s, publisher, (const char *)at + RECORD_HEAD, size);
-        at += RECORD_HEAD + size;
+        at = next;
     }
     return queued;
 }
 
-static PyObject *Relay_put_bundle(Relay *r, PyObject *data) {
+static PyObject *Relay_put_bundle(Relay *r, PyObject *args) {
+    PyObject *data;
+    int question = -1;
+    if (!PyArg_ParseTuple(args, "O|i", &data, &question))
+        return NULL;
     relay_state *s = state_of(r);
     if (!s)
         return NULL;
@@ -385,7 +397,7 @@ static PyObject *Relay_put_bundle(Relay *r, PyObject *data) {
         return NULL;
     int64_t now = now_ns();
     pthread_mutex_lock(&s->mu);
-    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, len, now) : 0;
+    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, len, now, question) : 0;
     wake(s);
     pthread_mutex_unlock(&s->mu);
     return queued < 0 ? NULL : PyLong_FromSsize_t(queued);
@@ -474,8 +486,9 @@ static PyMethodDef Relay_methods[] = {
      "set_rate(rate, burst): a new token bucket for every publisher (rate 0: no limit)"},
     {"route", (PyCFunction)Relay_route, METH_VARARGS,
      "route(index, publisher_address): the publisher of a bundle's topic index (0: none)"},
-    {"put_bundle", (PyCFunction)Relay_put_bundle, METH_O,
-     "put_bundle(data): queue the routed records of a bundle's CDR bytes; how many were queued"},
+    {"put_bundle", (PyCFunction)Relay_put_bundle, METH_VARARGS,
+     "put_bundle(data, question=-1): queue the routed records of a bundle's CDR bytes (the last "
+     "one, if of topic index question, whatever the rate); how many were queued"},
     {"stats", (PyCFunction)Relay_stats, METH_NOARGS,
      "stats(): sent, dropped (queue full), limited (over the rate), failed (rcl error), queued, "
      "busy_s (current send)"},

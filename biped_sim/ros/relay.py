@@ -181,12 +181,14 @@ class PublicRelay:
         self._thread.set_rate(float(rate), burst_for(rate))
         self.rate = float(rate)
 
-    def offer_bundle(self, data: bytes) -> None:
+    def offer_bundle(self, data: bytes, question: Optional[str] = None) -> None:
         """Queue the records of a bundle (:mod:`biped_sim.ros.bundle`, the bytes sent to the
         recorder) whose topics have a foreign reader: one call per bundle, the records parsed
-        and queued in C."""
+        and queued in C. ``question``: the bundle's last record is a message of this topic
+        that a controller answers (a step start, a heel strike), and it goes out whatever the
+        rate: a foreign controller never misses a question."""
         if self._bundled_live:
-            self._thread.put_bundle(data)
+            self._thread.put_bundle(data, self._index.get(question, -1))
 
     def stats(self) -> dict:
         """sent, dropped (the queue was full), limited (over the rate), failed (rcl refused),

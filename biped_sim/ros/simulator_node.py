@@ -197,30 +197,33 @@ class SimulatorNode(RelayOwner, Node):
         if topic in BUNDLED:
             self._send_bundle(self.bundle.add(topic, msg, time.time_ns()))
             if topic in self.pubs:          # the heel strike, for our controller
-                self._ask(self.pubs[topic], msg)
+                self._ask(self.pubs[topic], msg, topic)
             return
         node_support.publish_or_report(self.pubs[topic], msg, self._publish_failed, self._warn)
         if topic in RELAYED:
             self.relay.offer(topic, msg)
 
-    def _ask(self, pub, msg) -> None:
+    def _ask(self, pub, msg, topic: str) -> None:
         """Send our controller a question (a step start, a heel strike) once the recorder has
-        it: the open bundle first, so the bag never logs the answer before the question."""
-        self.flush_bundle()
+        it: the open bundle first, so the bag never logs the answer before the question. The
+        question (a message of ``topic``) is the bundle's last record, and the public relay
+        sends it whatever its rate, for a foreign controller."""
+        self._send_bundle(self.bundle.take(), question=topic)
         node_support.publish_or_report(pub, msg, self._publish_failed, self._warn)
 
     def flush_bundle(self) -> None:
         """Send the bundle of what was published since the last one (nothing if empty)."""
         self._send_bundle(self.bundle.take())
 
-    def _send_bundle(self, data: Optional[bytes]) -> None:
-        """Send a bundle to the recorder, then its messages' public copies to the relay."""
+    def _send_bundle(self, data: Optional[bytes], question: Optional[str] = None) -> None:
+        """Send a bundle to the recorder, then its messages' public copies to the relay (its
+        last record a ``question``: :meth:`_ask`)."""
         if data is None:
             return
         if node_support.publish_or_report(self.pubs[contract.RECORD_BUNDLE], data,
                                           self._publish_failed, self._warn) and self.window is not None:
             self.window.count(contract.RECORD_BUNDLE)
-        self.relay.offer_bundle(data)
+        self.relay.offer_bundle(data, question)
 
     def _publish_failed(self, why: str) -> None:
         """A publish failed (never expected with keep_last writers): the run ends with the reason."""
@@ -334,9 +337,10 @@ class SimulatorNode(RelayOwner, Node):
         ns = seq.start_step()            # the state in the step's frame, then published
         self.relay.refresh()             # who reads the public copies, for this step
         self._pub_clock(ns)
-        data = self._joint_state(contract.JOINT_STATES, ns, seq.state, None)
         self._markers(ns, seq.state)
-        self._ask(self.step_start_pub, data)
+        # the step start last, right before the question: the bundle's last record (_ask)
+        data = self._joint_state(contract.JOINT_STATES, ns, seq.state, None)
+        self._ask(self.step_start_pub, data, contract.JOINT_STATES)
         self._restart_deadline()
 
     def _restart_deadline(self) -> None:

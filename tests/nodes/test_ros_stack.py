@@ -637,7 +637,9 @@ def test_a_foreign_controller_on_the_public_names_drives_a_recorded_walk(tmp_pat
     from biped_sim.app.run import _overrides, node_parameters
     from biped_sim.ros.recorder_node import RecorderNode
     from biped_sim.ros.simulator_node import SimulatorNode
-    params, settings = WalkerParams(torque_law="exact"), RunSettings(steps=30)
+    # the relay at 1 message/s: every swing sample is left out, but never a question (the step
+    # start, the heel strike): without that the walk would stall at the second step
+    params, settings = WalkerParams(torque_law="exact"), RunSettings(steps=30, relay_rate=1.0)
     user = _ForeignController(118, params, settings.integrator_step)
     ctx = node_support.init_context([], 118)
     try:
@@ -664,6 +666,7 @@ def test_a_foreign_controller_on_the_public_names_drives_a_recorded_walk(tmp_pat
                     for *_x, d in iter_messages(path, ["/" + contract.HEEL_IMPULSE_CMD])]
         assert torques == user.sent[contract.HIP_TORQUE_CMD] and len(torques) == 30
         assert impulses == user.sent[contract.HEEL_IMPULSE_CMD] and len(impulses) == 30
+        assert int(_final_statuses(path)[contract.SIMULATOR_NODE]["relay_limited"]) > 30 * 50
     finally:
         user.close()
         rclpy.try_shutdown(context=ctx)

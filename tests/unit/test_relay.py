@@ -230,6 +230,25 @@ def test_put_bundle_queues_the_routed_records_byte_for_byte_in_order():
     assert r2.stop(10.0) is True
 
 
+def test_a_bundles_last_record_asked_as_a_question_passes_whatever_the_rate():
+    """put_bundle(data, question): the bundle's last record, when of topic index ``question``
+    (a step start, a heel strike: what a foreign controller answers), is queued over the
+    rate; a question index that is not the last record's changes nothing."""
+    from biped_sim.ros import bundle
+    t = bundle.BUNDLED
+    data = _bundle_of([(t[0], b"a"), (t[0], b"b"), (t[1], b"m"), (t[0], b"q")])
+    sink = Sink()
+    r = _relay.Relay(sink.address, 100, 0.0, False, 1.0, 1)      # 1/s, a burst of 1
+    r.route(0, 10)
+    r.route(1, 20)
+    assert r.put_bundle(data, 0) == 3               # a (burst), m (its own burst), q (asked)
+    assert r.put_bundle(data, 0) == 1               # q only: both buckets are empty
+    assert r.put_bundle(data, 1) == 0               # m is not the last record: not asked
+    assert r.put_bundle(data) == 0
+    assert r.stop(10.0) is True
+    assert sink.got == [(10, b"a"), (20, b"m"), (10, b"q"), (10, b"q")]
+
+
 @pytest.mark.parametrize("cut", [3, 17, -1])
 def test_put_bundle_refuses_bytes_that_are_not_a_bundle(cut):
     from biped_sim.ros import bundle
