@@ -45,7 +45,9 @@
 # a node (<node>_public: biped_simulator_public, biped_controller_public) and DDS participant of
 # its own (biped_sim/ros/relay.py), so a foreign reader that is slow or dies costs that thread,
 # not the walk; it gets every message unless a stuck send fills the relay's queue
-# (relay.CAPACITY), and then loses the oldest, as from any keep_last writer. A foreign
+# (relay.CAPACITY), and then loses the oldest, as from any keep_last writer, except that the
+# sample streams (joint_states, /clock, walker_markers) are thinned to the simulator's
+# relay_rate (500 a second by default; never a step start). A foreign
 # controller publishes its commands on the public names: the simulator and the recorder read
 # both names, and a command is identified by its topic and header.stamp, so the public copy of
 # a command already taken on the hidden name is dropped (contract.Copies). The recorder's

@@ -466,7 +466,7 @@ def neighbours(results: list[Result], run: Result) -> list[Result]:
     """The reader-less runs of ``run``'s mode just before and just after it. The machine's
     speed drifts by 20-30 % over minutes (a shared host): a slow run is compared with the runs
     made beside it, not with the median of the whole bench."""
-    i = results.index(run)
+    i = next(j for j, r in enumerate(results) if r is run)
 
     def usable(r: Result) -> bool:
         return r.variant == "none" and r.mode == run.mode and bool(r.rate) and not r.crosstalk

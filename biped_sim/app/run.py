@@ -75,7 +75,7 @@ def node_parameters(params: WalkerParams, settings: RunSettings, recorder: bool 
 
     With ``recorder``, the simulator and the controller wait for the recorder (``wait_for``);
     the simulator also waits for the nodes of ``wait_for`` (e.g. the Foxglove bridge: it then
-    gets every message from step 0).
+    gets every message from step 0, the sample streams up to the relay's ``relay_rate``).
     """
     w, r = params.as_dict(), settings.as_dict()
     sim = {k: w[k] for k in contract.SIMULATOR_FIELDS} | r

@@ -185,6 +185,11 @@ STEP_SUMMARY = "step_summary"
 MARKERS = "walker_markers"
 DIAGNOSTICS = "diagnostics"
 WALKER_PARAMETERS = "walker_parameters"
+#: the topics whose rate follows the walk's speed (a message per swing sample, thousands a
+#: second unpaced; the others come once a step or less): the public relay sends foreign readers
+#: at most ``relay_rate`` a second of each (biped_sim/ros/relay.py), the live Foxglove view at
+#: most its MAX_RATE_HZ (biped_sim/ros/foxglove_bridge.py)
+SAMPLE_STREAMS = (JOINT_STATES, CLOCK, MARKERS)
 #: hidden: the simulator's bundled topics for the recorder (biped_sim/ros/bundle.py)
 RECORD_BUNDLE = "_biped/record"
 #: hidden (the recorder's writer serves no foreign reader): topics.yaml

@@ -240,11 +240,12 @@ class RunSettings(_Table):
     integrator_step: float = _param(0.05, "DOP853 fixed step of the cubic/nonlinear plants "
                                     "(the strike is located exactly regardless)", "t_n",
                                     1.0e-4, 0.5)
-    relay_rate: float = _param(500.0, "most messages per second (wall clock) of each topic the "
-                               "public relay sends foreign readers; above it a stream is "
-                               "thinned evenly and counted (relay_limited). The walk's own nodes "
-                               "and the bag get every message (0: no limit)", "1/s", 1.0, 1.0e9,
-                               zero_ok=True)
+    relay_rate: int = _param(500, "most messages per second (wall clock) of each sample stream "
+                             "(joint_states, /clock, walker_markers) the public relay sends "
+                             "foreign readers; above it a stream is thinned evenly and counted "
+                             "(relay_limited); step starts and the per-step topics always pass. "
+                             "The walk's own nodes and the bag get every message (0: no limit)",
+                             "1/s", 1, 1_000_000_000, integer=True, zero_ok=True)
 
 
 def spec(name: str) -> dict[str, Any]:
@@ -315,7 +316,8 @@ def check_value(name: str, value: Any) -> None:
         raise ValueError(f"{name}={value!r} is not accepted: a whole number in {range_text(name)} "
                          "is needed")
     if s["integer"] and isinstance(value, int):
-        if not s["low"] <= value <= s["high"]:          # exactly: float() rounds 2**63 - 1
+        if not (s["low"] <= value <= s["high"] or (s["zero_ok"] and value == 0)):
+            # exactly: float() rounds 2**63 - 1
             raise ValueError(f"{name}={value!r} is not accepted: the range is {range_text(name)} "
                              f"{s['unit']}".rstrip())
         return

@@ -7,20 +7,25 @@
  * call) removed that stall but took the GIL for every message and left the slow-reader rate
  * where it was (73.8 % of the rate without a reader). This thread takes no GIL at all.
  *
- * Relay(publish_fn, capacity, gather_s=0.0, batch=False, rate=0.0, burst=1)
+ * Relay(publish_fn, capacity, gather_s=0.0, batch=False)
  *   publish_fn  the address of rcl_publish_serialized_message (or any function of that
  *               signature: int f(const void *publisher, const rcutils_uint8_array_t *, void *))
  *   capacity    the queue's bound in messages; when full the oldest is dropped (keep_last)
  *   gather_s    after a wake-up from an empty queue, wait this long so that a burst is sent
  *               together: the reader's listener then wakes once per burst, not per message
  *   batch       run the thread under SCHED_BATCH: its wake-ups never preempt the walk
- *   rate, burst a token bucket per publisher: at most `rate` messages a second (wall clock)
- *               after a burst of `burst`; a message over it is not queued (counted as
- *               limited). rate 0: no limit. A steady stream faster than `rate` is thinned
- *               evenly (one message each time a token is due), not cut after `burst`
- * put(publisher_address, data) -> bool   queue a copy of the bytes (False: stopped, or over
- *                                        the publisher's rate)
- * set_rate(rate, burst)                  new limits (every publisher's bucket starts full)
+ * put(publisher_address, data) -> bool   queue a copy of the bytes (False: stopped, over the
+ *                                        publisher's rate, or out of memory: counted dropped)
+ * limit(publisher_address)               give the publisher a token bucket (the others have
+ *                                        no limit)
+ * set_rate(rate, burst)                  each limited publisher: at most `rate` messages a
+ *                                        second (wall clock) after a burst of `burst`; a message
+ *                                        over it is not queued (counted as limited). rate 0:
+ *                                        no limit. A steady stream faster than `rate` is thinned
+ *                                        evenly (one message each time a token is due), not cut
+ *                                        after `burst`. Every bucket starts full again
+ * freeze_clock(ns)                       the buckets' clock stands at ns (tests; 0: the real
+ *                                        CLOCK_MONOTONIC again)
  * route(index, publisher_address)        the publisher of a bundle's topic index (0: none)
  * put_bundle(data, question=-1) -> int  queue the records of a bundle (biped_sim/ros/bundle.py:
  *                                        the CDR bytes of a std_msgs/UInt8MultiArray of records)
@@ -58,7 +63,7 @@ typedef struct { void *publisher; size_t len; uint8_t *data; } item;
 
 /* a publisher's token bucket (tokens in units of 1e-9 message: integer arithmetic) */
 typedef struct { void *publisher; int64_t tokens, last_ns; } bucket;
-#define MAX_BUCKETS 32          /* public writers of one relay (a node has at most about 10) */
+#define MAX_BUCKETS 32          /* limited writers of one relay (a node has at most about 10) */
 #define MAX_ROUTES 16           /* topic indices of a bundle (bundle.BUNDLED: 5) */
 /* a bundle's head (bundle._HEAD) and a record's (bundle._RECORD), little-endian */
 #define BUNDLE_HEAD 16
@@ -81,6 +86,7 @@ typedef struct {
     int64_t busy_since_ns;              /* CLOCK_MONOTONIC when the current send began; 0 idle */
     int64_t rate_per_s;                 /* 0: no limit */
     int64_t burst;                      /* bucket size, whole messages */
+    int64_t frozen_ns;                  /* the buckets' clock when frozen (tests); 0: real */
     bucket buckets[MAX_BUCKETS];
     int nbuckets;
     void *routes[MAX_ROUTES];
@@ -167,22 +173,20 @@ static void *loop(void *arg) {
 }
 
 static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
-    static char *names[] = {"publish_fn", "capacity", "gather_s", "batch", "rate", "burst", NULL};
+    static char *names[] = {"publish_fn", "capacity", "gather_s", "batch", NULL};
     unsigned long long fn;
-    Py_ssize_t cap, burst = 1;
-    double gather = 0.0, rate = 0.0;
+    Py_ssize_t cap;
+    double gather = 0.0;
     int batch = 0;
     if (r->s) {
         PyErr_SetString(PyExc_RuntimeError, "Relay is already initialised");
         return -1;
     }
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "Kn|dpdn", names, &fn, &cap, &gather, &batch,
-                                     &rate, &burst))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "Kn|dp", names, &fn, &cap, &gather, &batch))
         return -1;
-    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather < 1.0) || !(rate >= 0.0 && rate <= 1e9)
-        || burst < 1 || burst > 1000000000) {
-        PyErr_SetString(PyExc_ValueError, "Relay needs a publish function, capacity >= 1, "
-                        "0 <= gather_s < 1, 0 <= rate <= 1e9 and 1 <= burst <= 1e9");
+    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather < 1.0)) {
+        PyErr_SetString(PyExc_ValueError, "Relay needs a publish function, capacity >= 1 and "
+                        "0 <= gather_s < 1");
         return -1;
     }
     relay_state *s = calloc(1, sizeof(relay_state));
@@ -195,10 +199,7 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     s->fn = (publish_fn)(uintptr_t)fn;
     s->gather_ns = (long)(gather * 1e9);
     s->batch = batch;
-    s->rate_per_s = (int64_t)(rate + 0.5);
-    if (rate > 0.0 && s->rate_per_s < 1)
-        s->rate_per_s = 1;
-    s->burst = (int64_t)burst;
+    s->burst = 1;
     s->running = 1;
     pthread_mutex_init(&s->mu, NULL);
     pthread_cond_init(&s->cv, NULL);
@@ -214,29 +215,29 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     return 0;
 }
 
-/* called with s->mu held: may `publisher` send one more message now (its token bucket)? */
+/* called with s->mu held: the buckets' clock */
+static int64_t bucket_clock(const relay_state *s) {
+    return s->frozen_ns ? s->frozen_ns : now_ns();
+}
+
+/* called with s->mu held: may `publisher` send one more message now (its token bucket; a
+ * publisher without one, or rate 0: always). Tokens in units of 1e-9 message. */
 static int admit(relay_state *s, void *publisher, int64_t now) {
     if (s->rate_per_s == 0)
         return 1;
-    const int64_t full = s->burst * 1000000000LL;
     bucket *b = NULL;
     for (int i = 0; i < s->nbuckets; i++)
         if (s->buckets[i].publisher == publisher) { b = &s->buckets[i]; break; }
-    if (!b) {
-        if (s->nbuckets == MAX_BUCKETS)
-            return 1;                   /* more writers than a node has: unlimited */
-        b = &s->buckets[s->nbuckets++];
-        b->publisher = publisher;
-        b->tokens = full;               /* a new writer starts with a whole burst */
-        b->last_ns = now;
-    }
+    if (!b)
+        return 1;
+    const int64_t full = s->burst * 1000000000LL;
     int64_t elapsed = now - b->last_ns;
-    b->last_ns = now;
     if (elapsed > 0) {                  /* refill: rate messages/s = rate * 1e-9 msg per ns */
-        int64_t room = (full - b->tokens) / s->rate_per_s + 1;
+        int64_t room = (full - b->tokens) / s->rate_per_s + 1;     /* ns to fill up */
         b->tokens = elapsed >= room ? full : b->tokens + elapsed * s->rate_per_s;
         if (b->tokens > full)
             b->tokens = full;
+        b->last_ns = now;
     }
     if (b->tokens < 1000000000LL) {
         s->limited++;
@@ -244,6 +245,15 @@ static int admit(relay_state *s, void *publisher, int64_t now) {
     }
     b->tokens -= 1000000000LL;
     return 1;
+}
+
+/* called with s->mu held: every bucket full, as of now */
+static void refill_all(relay_state *s) {
+    int64_t now = bucket_clock(s);
+    for (int i = 0; i < s->nbuckets; i++) {
+        s->buckets[i].tokens = s->burst * 1000000000LL;
+        s->buckets[i].last_ns = now;
+    }
 }
 
 /* called with s->mu held: queue a copy of len bytes at buf for publisher; 0 when out of
@@ -301,9 +311,9 @@ static PyObject *Relay_put(Relay *r, PyObject *const *args, Py_ssize_t n) {
     Py_ssize_t len;
     if (PyBytes_AsStringAndSize(args[1], &buf, &len) < 0)
         return NULL;
-    int64_t now = now_ns();
     pthread_mutex_lock(&s->mu);
-    int queued = s->running && admit(s, publisher, now) && enqueue(s, publisher, buf, (size_t)len);
+    int queued = s->running && admit(s, publisher, bucket_clock(s))
+                 && enqueue(s, publisher, buf, (size_t)len);
     wake(s);
     pthread_mutex_unlock(&s->mu);
     return PyBool_FromLong(queued);
@@ -331,21 +341,67 @@ static PyObject *Relay_route(Relay *r, PyObject *args) {
 }
 
 static PyObject *Relay_set_rate(Relay *r, PyObject *args) {
-    double rate;
-    Py_ssize_t burst;
-    if (!PyArg_ParseTuple(args, "dn", &rate, &burst))
+    long long rate, burst;
+    if (!PyArg_ParseTuple(args, "LL", &rate, &burst))
         return NULL;
     relay_state *s = state_of(r);
     if (!s)
         return NULL;
-    if (!(rate >= 0.0 && rate <= 1e9) || burst < 1 || burst > 1000000000) {
-        PyErr_SetString(PyExc_ValueError, "set_rate needs 0 <= rate <= 1e9 and 1 <= burst <= 1e9");
+    if (rate < 0 || rate > 1000000000LL || burst < 1 || burst > 1000000000LL) {
+        PyErr_Format(PyExc_ValueError, "set_rate needs 0 <= rate <= 1e9 and 1 <= burst <= 1e9, "
+                     "not rate %lld, burst %lld", rate, burst);
         return NULL;
     }
     pthread_mutex_lock(&s->mu);
-    s->rate_per_s = rate > 0.0 && rate < 1.0 ? 1 : (int64_t)(rate + 0.5);
+    s->rate_per_s = (int64_t)rate;
     s->burst = (int64_t)burst;
-    s->nbuckets = 0;                    /* every writer starts again with a whole burst */
+    refill_all(s);                      /* every writer starts again with a whole burst */
+    pthread_mutex_unlock(&s->mu);
+    Py_RETURN_NONE;
+}
+
+static PyObject *Relay_limit(Relay *r, PyObject *address) {
+    relay_state *s = state_of(r);
+    if (!s)
+        return NULL;
+    void *publisher = PyLong_AsVoidPtr(address);
+    if (!publisher) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "limit: publisher address 0");
+        return NULL;
+    }
+    pthread_mutex_lock(&s->mu);
+    int known = 0;
+    for (int i = 0; i < s->nbuckets; i++)
+        known |= s->buckets[i].publisher == publisher;
+    int full = !known && s->nbuckets == MAX_BUCKETS;
+    if (!known && !full) {
+        bucket *b = &s->buckets[s->nbuckets++];
+        b->publisher = publisher;
+        b->tokens = s->burst * 1000000000LL;
+        b->last_ns = bucket_clock(s);
+    }
+    pthread_mutex_unlock(&s->mu);
+    if (full) {
+        PyErr_Format(PyExc_ValueError, "limit: more than %d limited publishers", MAX_BUCKETS);
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *Relay_freeze_clock(Relay *r, PyObject *arg) {
+    long long ns = PyLong_AsLongLong(arg);
+    if (ns == -1 && PyErr_Occurred())
+        return NULL;
+    relay_state *s = state_of(r);
+    if (!s)
+        return NULL;
+    if (ns < 0) {
+        PyErr_SetString(PyExc_ValueError, "freeze_clock: ns >= 0 (0: the real clock)");
+        return NULL;
+    }
+    pthread_mutex_lock(&s->mu);
+    s->frozen_ns = (int64_t)ns;
     pthread_mutex_unlock(&s->mu);
     Py_RETURN_NONE;
 }
@@ -354,23 +410,36 @@ static uint32_t le32(const unsigned char *p) {
     return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
 }
 
-/* queue the routed records of a bundle's CDR bytes (bundle.py's format); the last record, when
- * its topic index is `question`, passes whatever its writer's rate (a question a controller
- * must answer: never thinned). How many were queued; -1 with a Python error when the bytes are
- * not a bundle */
-static Py_ssize_t put_records(relay_state *s, const unsigned char *d, Py_ssize_t len, int64_t now,
-                              int question) {
-    if (len < BUNDLE_HEAD || le32(d + 4) != 0 || le32(d + 12) > (uint64_t)(len - BUNDLE_HEAD)) {
+/* Is d[0..len) a bundle (bundle.py's format: a std_msgs/UInt8MultiArray's CDR, encapsulation
+ * CDR little-endian, no layout dims, then records, up to 3 bytes of padding after them)? The
+ * end of its records in *end; 0 with a Python error when not. */
+static int check_bundle(const unsigned char *d, Py_ssize_t len, const unsigned char **end) {
+    static const unsigned char encapsulation[4] = {0, 1, 0, 0};
+    if (len < BUNDLE_HEAD || memcmp(d, encapsulation, 4) != 0 || le32(d + 4) != 0
+        || le32(d + 12) > (uint64_t)(len - BUNDLE_HEAD) || len - BUNDLE_HEAD - le32(d + 12) >= 4) {
         PyErr_Format(PyExc_ValueError, "put_bundle: %zd bytes are not a bundle", len);
-        return -1;
+        return 0;
     }
-    const unsigned char *at = d + BUNDLE_HEAD, *end = at + le32(d + 12);
-    Py_ssize_t queued = 0;
-    while (at < end) {
-        if (end - at < RECORD_HEAD || le32(at + 2) > (uint64_t)(end - at - RECORD_HEAD)) {
+    const unsigned char *at = d + BUNDLE_HEAD;
+    *end = at + le32(d + 12);
+    while (at < *end) {
+        if (*end - at < RECORD_HEAD || le32(at + 2) > (uint64_t)(*end - at - RECORD_HEAD)) {
             PyErr_Format(PyExc_ValueError, "put_bundle: a record cut at byte %zd", at - d);
-            return -1;
+            return 0;
         }
+        at += RECORD_HEAD + le32(at + 2);
+    }
+    return 1;
+}
+
+/* called with s->mu held: queue the routed records of a checked bundle; the last record, when
+ * its topic index is `question`, passes whatever its writer's rate (a question a controller
+ * must answer: never thinned). How many were queued. */
+static Py_ssize_t put_records(relay_state *s, const unsigned char *d, const unsigned char *end,
+                              int question) {
+    int64_t now = bucket_clock(s);
+    Py_ssize_t queued = 0;
+    for (const unsigned char *at = d + BUNDLE_HEAD; at < end;) {
         unsigned index = (unsigned)at[0] | (unsigned)at[1] << 8;
         size_t size = le32(at + 2);
         void *publisher = index < MAX_ROUTES ? s->routes[index] : NULL;
@@ -395,12 +464,14 @@ static PyObject *Relay_put_bundle(Relay *r, PyObject *args) {
     Py_ssize_t len;
     if (PyBytes_AsStringAndSize(data, &buf, &len) < 0)
         return NULL;
-    int64_t now = now_ns();
+    const unsigned char *end;
+    if (!check_bundle((const unsigned char *)buf, len, &end))
+        return NULL;
     pthread_mutex_lock(&s->mu);
-    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, len, now, question) : 0;
+    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, end, question) : 0;
     wake(s);
     pthread_mutex_unlock(&s->mu);
-    return queued < 0 ? NULL : PyLong_FromSsize_t(queued);
+    return PyLong_FromSsize_t(queued);
 }
 
 static PyObject *Relay_stats(Relay *r, PyObject *unused) {
@@ -483,15 +554,20 @@ static PyMethodDef Relay_methods[] = {
      "put(publisher_address, data): queue a copy of the CDR bytes; False once stopped or over "
      "the publisher's rate"},
     {"set_rate", (PyCFunction)Relay_set_rate, METH_VARARGS,
-     "set_rate(rate, burst): a new token bucket for every publisher (rate 0: no limit)"},
+     "set_rate(rate, burst): each limited publisher at most rate messages/s after a burst "
+     "(rate 0: no limit); every bucket full again"},
+    {"limit", (PyCFunction)Relay_limit, METH_O,
+     "limit(publisher_address): give the publisher a token bucket (the others have no limit)"},
+    {"freeze_clock", (PyCFunction)Relay_freeze_clock, METH_O,
+     "freeze_clock(ns): the buckets' clock stands at ns (tests; 0: the real clock)"},
     {"route", (PyCFunction)Relay_route, METH_VARARGS,
      "route(index, publisher_address): the publisher of a bundle's topic index (0: none)"},
     {"put_bundle", (PyCFunction)Relay_put_bundle, METH_VARARGS,
      "put_bundle(data, question=-1): queue the routed records of a bundle's CDR bytes (the last "
      "one, if of topic index question, whatever the rate); how many were queued"},
     {"stats", (PyCFunction)Relay_stats, METH_NOARGS,
-     "stats(): sent, dropped (queue full), limited (over the rate), failed (rcl error), queued, "
-     "busy_s (current send)"},
+     "stats(): sent, dropped (queue full, or out of memory), limited (over the rate), failed "
+     "(rcl error), queued, busy_s (current send)"},
     {"stop", (PyCFunction)Relay_stop, METH_VARARGS,
      "stop(timeout_s=1.0): send what is queued, end the thread; False when still sending"},
     {NULL, NULL, 0, NULL}

@@ -19,9 +19,10 @@ time and ``publish_time`` the source time written here (the simulator's wall clo
 message was made). A bundle goes out before every message the controller answers (a step
 start, a heel strike: so the bag never has an answer before its question), at the end of
 every burst of swing samples, before every status, and when it would exceed
-:data:`MAX_BYTES`. Foreign readers still get one message per sample from the public relay
-(:mod:`biped_sim.ros.relay`); the controller gets its step starts and heel strikes on its own
-hidden topics. No rclpy here.
+:data:`MAX_BYTES`. Foreign readers get one message per sample from the public relay
+(:mod:`biped_sim.ros.relay`, which takes each bundle whole and thins the sample streams to
+``relay_rate``); the controller gets its step starts and heel strikes on its own hidden
+topics. No rclpy here.
 """
 from __future__ import annotations
 

@@ -57,7 +57,7 @@ BACKLOG = 16384
 #: walk's own executor in one process). They are therefore polled: subscriptions of depth 1,
 #: best effort, that the executor never waits on, taken by a timer at MAX_RATE_HZ (the middleware
 #: keeps the newest sample; the executor sees 100 timer calls a second, not every message)
-THROTTLED = (contract.JOINT_STATES, contract.CLOCK, contract.MARKERS)
+THROTTLED = contract.SAMPLE_STREAMS
 MAX_RATE_HZ = 100.0
 #: wall seconds a parameter change from Foxglove may wait for the node's reply
 SET_TIMEOUT_S = 5.0

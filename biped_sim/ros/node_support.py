@@ -225,7 +225,8 @@ def descriptor(name: str) -> ParameterDescriptor:
         d.additional_constraints = range_text(name)
     elif s["low"] is not None and s["high"] is not None:
         if s["integer"]:
-            d.integer_range = [IntegerRange(from_value=int(s["low"]), to_value=int(s["high"]), step=1)]
+            low = 0 if s["zero_ok"] else int(s["low"])          # the check refuses (0, low)
+            d.integer_range = [IntegerRange(from_value=low, to_value=int(s["high"]), step=1)]
         else:
             low = 0.0 if s["zero_ok"] else float(s["low"])      # the check refuses (0, low)
             d.floating_point_range = [FloatingPointRange(from_value=low,

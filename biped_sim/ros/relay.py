@@ -27,15 +27,18 @@ the node that publishes it (the simulator; the controller for its two commands):
   status). The simulator hands it each bundle it sends the recorder whole
   (:meth:`PublicRelay.offer_bundle`: the records are parsed and routed in C, one call per
   bundle, not one per message).
-- at most ``rate`` messages a second of each public writer (the simulator's ``relay_rate``,
-  :class:`~biped_sim.model.params.RunSettings`: 500 by default; 0 is no limit), a token
-  bucket of :func:`burst_for` messages per writer: a paced tick's samples go out whole, a
-  faster stream is thinned evenly, and what is left out is counted (``relay_limited`` in the
-  final status). Unpaced, the walk makes about 25,000 ``joint_states`` a second; a foreign
-  reader costs the walk per message it is sent (the relay's send, and the reader's own
-  threads on the same two cores), and no display or ``ros2 topic echo`` uses more than a few
-  hundred a second. The walk's own nodes and the bag get every message. The controller's relay
-  has no limit: its two commands come once a step each.
+- at most ``rate`` messages a second of each of the simulator's sample streams
+  (:data:`~biped_sim.bag.contract.SAMPLE_STREAMS`: ``joint_states``, ``/clock``,
+  ``walker_markers``; ``relay_rate`` in :class:`~biped_sim.model.params.RunSettings`, 500 by
+  default, 0 is no limit), a token bucket of :func:`burst_for` messages per writer: a paced
+  tick's samples go out whole, a faster stream is thinned evenly, and what is left out is
+  counted (``relay_limited`` in the final status). Unpaced, the walk makes about 25,000
+  ``joint_states`` a second; a foreign reader costs the walk per message it is sent (the
+  relay's send, and the reader's own threads on the same two cores), and no display or
+  ``ros2 topic echo`` uses more than a few hundred a second. A step start is never left out
+  (the question a foreign controller answers: :meth:`PublicRelay.offer_bundle`), and the
+  per-step topics (heel strikes, summaries, commands, statuses) have no limit. The walk's own
+  nodes and the bag get every message.
 
 A public writer no foreign node subscribes to costs nothing: its count is read at every step
 start (:meth:`PublicRelay.refresh`), and a topic without a foreign subscriber is not queued. A reader that
@@ -65,8 +68,9 @@ NAME_GRACE_S = 5.0
 #: s :meth:`PublicRelay.close` waits for the thread to send what is queued
 CLOSE_TIMEOUT_S = 1.0
 #: s of a writer's rate its token bucket holds: a burst faster than the rate, up to this much of
-#: it, goes out whole (a paced tick's samples), a steady stream above it is thinned evenly
-BURST_S = 0.05
+#: it, goes out whole (a paced tick's samples, also one late by up to this much), a steady
+#: stream above the rate is thinned evenly
+BURST_S = 0.2
 
 
 def burst_for(rate: float) -> int:
@@ -99,7 +103,8 @@ class PublicRelay:
     of their own) and the thread that feeds them."""
 
     def __init__(self, node, topics: Iterable[str], *, readers_of_both: Iterable[str] = (),
-                 capacity: int = CAPACITY, gather_s: float = GATHER_S, rate: float = 0.0):
+                 capacity: int = CAPACITY, gather_s: float = GATHER_S, rate: int = 0,
+                 limited: Iterable[str] = ()):
         import rclpy
         self._ctx = node_support.init_context([], node.context.get_domain_id())
         try:
@@ -113,8 +118,9 @@ class PublicRelay:
                              node_support.qos(t), event_callbacks=node_support.NO_PUB_EVENTS)
                          for t in topics}
             self._address = {t: p.handle.pointer for t, p in self.pubs.items()}
-            self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True,
-                                         float(rate), burst_for(rate))
+            self._thread = _load().Relay(rcl_publish_serialized_address(), capacity, gather_s, True)
+            for t in limited:
+                self._thread.limit(self._address[t])
         except BaseException:
             node_support.teardown(self._ctx, [getattr(self, "node", None)])
             raise
@@ -128,7 +134,8 @@ class PublicRelay:
         self._since: dict[str, float] = dict.fromkeys(self.pubs, 0.0)     # the count changed
         self._named: dict[str, tuple[int, int, bool]] = dict.fromkeys(self.pubs, (0, 0, True))
         self._put = self._thread.put
-        self.rate = float(rate)                 # messages/s of each writer (0: no limit)
+        self.rate = 0                           # messages/s of each limited writer (0: no limit)
+        self.set_rate(rate)
         self.closed = False
 
     def refresh(self) -> None:
@@ -176,10 +183,10 @@ class PublicRelay:
         if self._live[topic]:
             self._put(self._address[topic], data)
 
-    def set_rate(self, rate: float) -> None:
-        """At most ``rate`` messages/s of each topic from now on (0: no limit)."""
-        self._thread.set_rate(float(rate), burst_for(rate))
-        self.rate = float(rate)
+    def set_rate(self, rate: int) -> None:
+        """At most ``rate`` messages/s of each limited topic from now on (0: no limit)."""
+        self._thread.set_rate(int(rate), burst_for(rate))
+        self.rate = int(rate)
 
     def offer_bundle(self, data: bytes, question: Optional[str] = None) -> None:
         """Queue the records of a bundle (:mod:`biped_sim.ros.bundle`, the bytes sent to the
@@ -191,8 +198,8 @@ class PublicRelay:
             self._thread.put_bundle(data, self._index.get(question, -1))
 
     def stats(self) -> dict:
-        """sent, dropped (the queue was full), limited (over the rate), failed (rcl refused),
-        queued, busy_s."""
+        """sent, dropped (the queue was full, or out of memory), limited (over the rate),
+        failed (rcl refused), queued, busy_s."""
         return self._thread.stats()
 
     def close(self, timeout: float = CLOSE_TIMEOUT_S) -> Optional[str]:

@@ -142,7 +142,8 @@ class SimulatorNode(RelayOwner, Node):
         self.clock_ns = 0
         self.walker_markers = WalkerMarkers()
         # last of what can fail: a failure above leaves no relay participant or thread behind
-        self.relay = PublicRelay(self, RELAYED, rate=settings.relay_rate)
+        self.relay = PublicRelay(self, RELAYED, rate=settings.relay_rate,
+                                 limited=[t for t in contract.SAMPLE_STREAMS if t in RELAYED])
         self.publish_status(OK, "waiting", "waiting for the controller"
                             + (f" and {', '.join(self.wait_for)}" if self.wait_for else ""))
         self.echo.all(values, self._publish_failed)
@@ -180,11 +181,11 @@ class SimulatorNode(RelayOwner, Node):
         warm_up(params)        # a kernel this update needs first: 0.4-0.7 s, once
         settings = RunSettings.from_mapping({k: values[k] for k in RUN_FIELDS})
         self.seq.request_update(params, settings)
-        if self.relay is not None and settings.relay_rate != self.get_parameter("relay_rate").value:
-            self.relay.set_rate(settings.relay_rate)
         changed = {k: v for k, v in values.items() if v != self.get_parameter(k).value}
         if changed:
             self.echo.changed(changed, self.seq.stamp_ns(self.seq.t_n), self._publish_failed)
+        if self.relay is not None and settings.relay_rate != self.relay.rate:
+            self.relay.set_rate(settings.relay_rate)        # at once, not from the next step
 
     # -- publishing --------------------------------------------------------------------
     def _pub(self, topic: str, msg) -> None:

@@ -161,11 +161,12 @@ def test_live_parameter_updates_are_validated():
         assert not bad.successful and "foot_mass" in bad.reason, bad   # cross-field: m < m_H
         good = node.set_parameters([Parameter("x0", value=-0.22)])[0]
         assert good.successful, good.reason
-        assert node.relay.rate == 500.0                                # the table's default
-        bad = node.set_parameters([Parameter("relay_rate", value=-1.0)])[0]
-        assert not bad.successful and "relay_rate" in bad.reason and node.relay.rate == 500.0
-        good = node.set_parameters([Parameter("relay_rate", value=0.0)])[0]
-        assert good.successful and node.relay.rate == 0.0, good.reason     # applied at once
+        assert node.relay.rate == 500                                  # the table's default
+        for bad_value in (-1, 2.5):
+            bad = node.set_parameters([Parameter("relay_rate", value=bad_value)])[0]
+            assert not bad.successful and "relay_rate" in bad.reason and node.relay.rate == 500
+        good = node.set_parameters([Parameter("relay_rate", value=0)])[0]
+        assert good.successful and node.relay.rate == 0, good.reason       # applied at once
         _assert_types_kept(node)
         node.destroy_node()
     finally:
@@ -516,34 +517,46 @@ def _is_subsequence(got: list, of: list) -> bool:
     return all(any(g == x for x in it) for g in got)
 
 
-def test_over_its_rate_the_relay_thins_a_foreign_readers_stream_and_the_bag_keeps_all(tmp_path):
-    """Unpaced, joint_states and /clock go out at thousands a second: a foreign reader gets at
-    most ``relay_rate`` (the default, 500/s) of each, every one of them a message of the bag,
-    byte for byte and in order; the simulator's final status counts the rest as
-    ``relay_limited``; the bag has every message. Domain 169."""
+def test_over_its_rate_the_relay_thins_the_sample_streams_never_a_step_start(tmp_path):
+    """``relay_rate`` 1 (a message a second of each sample stream, after a burst): a foreign
+    reader gets a subsequence of the bag's joint_states, /clock and walker_markers, byte for
+    byte and in order, and yet every step start (the question a foreign controller answers)
+    and every per-step message (heel strike, summary) from its first on; the simulator's final
+    status counts the rest as ``relay_limited``; the bag has every message. Domain 169."""
     import time
     from biped_sim.model.params import spec
-    assert spec("relay_rate")["default"] == 500.0
+    assert spec("relay_rate")["default"] == 500
     reader = _ForeignReader(169)
     try:
         path = str(tmp_path / "thin.mcap")
-        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=300), bag=path,
-                     domain_id=169, progress=False, stop=_stop())
+        report = run(WalkerParams(torque_law="exact"), RunSettings(steps=200, relay_rate=1),
+                     bag=path, domain_id=169, progress=False, stop=_stop())
         assert report.state == "done", report.message
         assert report.recorded == report.published, (report.recorded, report.published)
         final = _final_statuses(path)[contract.SIMULATOR_NODE]
-        limited = int(final["relay_limited"])
-        want = {t: _bag_bytes(path, t) for t in contract.relayed_topics()}
-        # the reader has taken all the relay sent (sent counts every queued message)
+        ours = contract.relayed_topics(contract.SIMULATOR_NODE)
+        want = {t: _bag_bytes(path, t) for t in ours}
+        per_step = (contract.HEEL_STRIKE, contract.STEP_SUMMARY)          # no limit on these
+        # the reader takes all the relay had sent when the walk ended, and the last per-step
+        # messages (what was queued then goes out after it)
         t_end = time.monotonic() + 30
-        while sum(map(len, reader.got.values())) < int(final["relay_sent"]):
-            assert time.monotonic() < t_end, (final, {t: len(g) for t, g in reader.got.items()})
+        while (sum(len(reader.got[t]) for t in ours) < int(final["relay_sent"])
+               or any(not reader.got[t] or reader.got[t][-1] != want[t][-1] for t in per_step)):
+            assert time.monotonic() < t_end, (final, {t: len(reader.got[t]) for t in ours})
             time.sleep(0.02)
-        assert limited > 0, final
         js = contract.JOINT_STATES
-        assert 1 <= len(reader.got[js]) < len(want[js]), (len(reader.got[js]), len(want[js]))
-        for t, got in reader.got.items():
-            assert _is_subsequence(got, want[t]), f"{t}: {len(got)} not a subsequence of the bag's"
+        # 200 steps of about 60 samples: thousands left out at 1 a second
+        assert int(final["relay_limited"]) > 200 * 30, final
+        for t in ours:
+            assert _is_subsequence(reader.got[t], want[t]), f"{t}: not a subsequence of the bag's"
+        assert reader.got[js], "the reader got no joint_states"
+        first = want[js].index(reader.got[js][0])
+        later = [d for d in want[js][first:] if len(cdr.parse_joint_state(d)[3]) == 0]  # starts
+        assert len(later) >= 100 and _is_subsequence(later, reader.got[js]), (len(later), first)
+        for t in per_step:
+            got = reader.got[t]
+            assert got and got == want[t][len(want[t]) - len(got):], f"{t}: {len(got)}"
+        assert len(reader.got[js]) < len(later) + 200, "the swing samples were not thinned"
     finally:
         reader.close()
 

@@ -139,58 +139,73 @@ def test_put_takes_an_address_and_bytes():
     assert sink.got == []
 
 
-@pytest.mark.parametrize("extra", [(-1.0, 1), (2e9, 1), (10.0, 0)])
-def test_a_bad_rate_or_burst_is_refused(extra):
+def _limited_relay(sink, rate: int, burst: int, *publishers, t0: int = 10**12):
+    """A relay whose ``publishers`` have a token bucket of ``rate``/s and ``burst``, on a
+    clock frozen at ``t0`` ns (the tests move it; no wall time is involved)."""
+    r = _relay.Relay(sink.address, 5000)
+    r.freeze_clock(t0)
+    for p in publishers:
+        r.limit(p)
+    r.set_rate(rate, burst)
+    return r
+
+
+@pytest.mark.parametrize("rate, burst", [(-1, 1), (2 * 10**9, 1), (10, 0)])
+def test_a_bad_rate_or_burst_is_refused(rate, burst):
+    r = _relay.Relay(Sink().address, 10)
     with pytest.raises(ValueError, match="0 <= rate <= 1e9 and 1 <= burst"):
-        _relay.Relay(1, 10, 0.0, False, *extra)
-
-
-def test_over_the_rate_a_publisher_gets_its_burst_then_none():
-    """The token bucket: a publisher starts with ``burst`` messages; at 1 message/s a tight
-    loop of 500 puts (far under a second) gets exactly the burst through, per publisher; the
-    rest is not queued and is counted as limited."""
-    sink = Sink()
-    r = _relay.Relay(sink.address, 5000, 0.0, False, 1.0, 7)
-    took = [r.put(1 + i % 2, bytes([i % 256])) for i in range(1000)]
+        r.set_rate(rate, burst)
+    with pytest.raises(ValueError, match="address 0"):
+        r.limit(0)
     assert r.stop(10.0) is True
-    assert sum(took) == 14 and took[:14] == [True] * 14, took[:20]
+
+
+def test_over_the_rate_a_limited_publisher_gets_its_burst_then_one_per_token():
+    """A limited publisher starts with ``burst`` messages; with the clock standing still no
+    more pass; each 1/rate s brings one more; an unlimited publisher always passes. What is
+    left out is not queued and is counted as limited."""
+    sink = Sink()
+    r = _limited_relay(sink, 10, 7, 1, 2)                    # publishers 1, 2 limited; 3 not
+    took = [r.put(1 + i % 3, bytes([i % 256])) for i in range(300)]
+    assert [p for p, ok in zip([1 + i % 3 for i in range(300)], took) if ok].count(1) == 7
+    assert sum(took) == 7 + 7 + 100
+    r.freeze_clock(10**12 + 100_000_000 - 1)                # 0.1 s less 1 ns: no token yet
+    assert r.put(1, b"x") is False
+    r.freeze_clock(10**12 + 100_000_000)                    # 0.1 s: one token
+    assert [r.put(1, b"y"), r.put(1, b"z")] == [True, False]
+    r.freeze_clock(10**12 + 100 * 10**9)                    # long after: a whole burst, no more
+    assert [r.put(2, b"w") for _ in range(9)] == [True] * 7 + [False] * 2
+    assert r.stop(10.0) is True
     st = r.stats()
-    assert (st["sent"], st["limited"], st["dropped"]) == (14, 986, 0), st
-    assert [p for p, _ in sink.got] == [1, 2] * 7
+    assert (st["sent"], st["limited"], st["dropped"]) == (7 + 7 + 100 + 1 + 7, 186 + 2 + 2, 0), st
 
 
 def test_a_steady_stream_over_the_rate_is_thinned_evenly_not_cut():
-    """100 messages/s with a burst of 2, fed about 4x faster for about 0.6 s: never more than
-    the tokens the bucket can have earned (burst + rate x the loop's duration, both on
-    CLOCK_MONOTONIC), and the messages that went out come from the whole stream (a bucket
-    that only cut after the burst would have sent the first two only)."""
-    import time
+    """100 messages/s with a burst of 2, fed at 400/s for 2 s (the clock moved 2.5 ms a
+    message): the burst, then every 4th message, evenly through to the end (a bucket that
+    only cut after the burst would send the first two only)."""
     sink = Sink()
-    r = _relay.Relay(sink.address, 5000, 0.0, False, 100.0, 2)
+    r = _limited_relay(sink, 100, 2, 1, t0=10**12)
     took = []
-    t0 = time.monotonic()
-    for i in range(240):
+    for i in range(800):
+        r.freeze_clock(10**12 + i * 2_500_000)
         took.append(r.put(1, i.to_bytes(4, "little")))
-        time.sleep(0.0025)
-    elapsed = time.monotonic() - t0
     assert r.stop(10.0) is True
     sent = [i for i, ok in enumerate(took) if ok]
-    assert len(sent) <= 2 + 100.0 * elapsed + 1, (len(sent), elapsed)
-    assert len(sent) >= 10 and sent[-1] >= 180, sent     # through to the stream's end
+    assert sent[:2] == [0, 1] and len(sent) == 2 + 199, (sent[:8], len(sent))
+    assert {b - a for a, b in zip(sent[2:], sent[3:])} == {4}
     assert [int.from_bytes(d, "little") for _p, d in sink.got] == sent
-    assert r.stats()["limited"] == 240 - len(sent)
+    assert r.stats()["limited"] == 800 - len(sent)
 
 
 def test_set_rate_lifts_or_sets_the_limit():
     sink = Sink()
-    r = _relay.Relay(sink.address, 5000, 0.0, False, 1.0, 1)
+    r = _limited_relay(sink, 1, 1, 1)
     assert [r.put(1, b"a"), r.put(1, b"b")] == [True, False]
-    r.set_rate(0.0, 1)                                  # no limit
+    r.set_rate(0, 1)                                    # no limit
     assert all(r.put(1, b"c") for _ in range(100))
-    r.set_rate(1.0, 3)                                  # a fresh bucket: a whole burst
+    r.set_rate(1, 3)                                    # every bucket full again
     assert [r.put(1, b"d") for _ in range(5)] == [True] * 3 + [False] * 2
-    with pytest.raises(ValueError, match="set_rate needs"):
-        r.set_rate(-1.0, 1)
     assert r.stop(10.0) is True
     assert len(sink.got) == 1 + 100 + 3
 
@@ -238,7 +253,7 @@ def test_a_bundles_last_record_asked_as_a_question_passes_whatever_the_rate():
     t = bundle.BUNDLED
     data = _bundle_of([(t[0], b"a"), (t[0], b"b"), (t[1], b"m"), (t[0], b"q")])
     sink = Sink()
-    r = _relay.Relay(sink.address, 100, 0.0, False, 1.0, 1)      # 1/s, a burst of 1
+    r = _limited_relay(sink, 1, 1, 10, 20)                  # 1/s, a burst of 1, clock frozen
     r.route(0, 10)
     r.route(1, 20)
     assert r.put_bundle(data, 0) == 3               # a (burst), m (its own burst), q (asked)
@@ -249,18 +264,30 @@ def test_a_bundles_last_record_asked_as_a_question_passes_whatever_the_rate():
     assert sink.got == [(10, b"a"), (20, b"m"), (10, b"q"), (10, b"q")]
 
 
-@pytest.mark.parametrize("cut", [3, 17, -1])
-def test_put_bundle_refuses_bytes_that_are_not_a_bundle(cut):
+def _spoilt(data: bytes, how: str) -> bytes:
+    return {"cut in the head": data[:3], "cut in a record": data[:17],
+            "a record too long": data[:16] + b"\xff" * 4 + data[20:],
+            "not CDR little-endian": b"\x00\x00" + data[2:],
+            "4 bytes after the records": data + b"\0" * 4,
+            "a good record, then a cut one": data[:12] + (len(data) - 16 + 20).to_bytes(4, "little")
+            + data[16:] + data[16:36]}[how]
+
+
+@pytest.mark.parametrize("how", ["cut in the head", "cut in a record", "a record too long",
+                                 "not CDR little-endian", "4 bytes after the records",
+                                 "a good record, then a cut one"])
+def test_put_bundle_refuses_bytes_that_are_not_a_bundle_and_queues_none_of_them(how):
     from biped_sim.ros import bundle
     data = _bundle_of([(bundle.BUNDLED[0], b"x" * 40)])
-    bad = data[:cut] if cut > 0 else data[:16] + b"\xff" * 4 + data[20:]
-    r = _relay.Relay(Sink().address, 10)
+    sink = Sink()
+    r = _relay.Relay(sink.address, 10)
     r.route(0, 1)
     with pytest.raises(ValueError, match="put_bundle: "):
-        r.put_bundle(bad)
+        r.put_bundle(_spoilt(data, how))
     with pytest.raises(ValueError, match="topic index 16 is not in"):
         r.route(16, 1)
     assert r.stop(10.0) is True
+    assert sink.got == [] and r.stats()["queued"] == 0
 
 
 def test_rcl_publish_serialized_is_found_in_the_loaded_librcl():

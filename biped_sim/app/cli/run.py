@@ -33,7 +33,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     parser.add_argument("--foxglove", metavar="[HOST:]PORT", default=None,
                         help="serve the walk live to Foxglove (WebSocket, foxglove-sdk) on "
                         "HOST:PORT (default host 127.0.0.1; port 0: a free one, logged); the "
-                        "walk waits for the bridge, so it has every message from step 0")
+                        "walk waits for the bridge, so it has every message from step 0 (the sample "
+                        "streams thinned to --relay-rate, the view's own limit is lower)")
     parser.add_argument("--processes", action="store_true",
                         help="simulator and controller as separate OS processes over DDS")
     parser.add_argument("--domain-id", type=domain_id_type, default=None,
