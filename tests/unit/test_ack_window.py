@@ -102,8 +102,11 @@ def test_apply_discovery_overrides_and_the_message_names_what_is_in_force(monkey
 
 def test_static_peers_alone_select_the_subnet_transports(monkeypatch):
     """With LOCALHOST rmw_fastrtps's own UDP transport keeps the kernel's socket buffers, which
-    overflowed at a recorder on another host (tests/hosts); static peers therefore imply subnet."""
+    overflowed at a recorder on another host (tests/hosts); static peers therefore imply subnet.
+    Both variables are restored afterwards: a ROS_STATIC_PEERS left in the environment sent
+    the later console-script walks of tests/e2e to 10.2.2.2, and they never met."""
     monkeypatch.setenv(discovery.RANGE_VAR, "LOCALHOST")
+    monkeypatch.delenv(discovery.PEERS_VAR, raising=False)
     discovery.apply_discovery(None, "10.2.2.2")
     assert os.environ[discovery.RANGE_VAR] == "SUBNET"
     discovery.apply_discovery("localhost", "10.2.2.2")           # an explicit choice stays
