@@ -233,20 +233,29 @@ def test_node_examples_walk_together(tmp_path):
     found = {e.split()[0]: e for e in help_examples() if not e.startswith("biped-walk")}
     domain = 179
     procs = []
+    # each process writes to files, not pipes: waited for one after the other, a process whose
+    # pipe nobody reads blocks once the pipe's 64 KiB are full (seen once under load: the
+    # simulator stalled until its hang guard ended it)
+    logs = {prog: (tmp_path / f"{prog}.out", tmp_path / f"{prog}.err")
+            for prog in ("biped-record", "biped-controller", "biped-sim")}
     try:
-        for prog in ("biped-record", "biped-controller", "biped-sim"):
+        for prog, (out_path, err_path) in logs.items():
             argv = [str(BIN / prog), *shlex.split(found[prog])[1:]]
             argv = [str(tmp_path / "walk.mcap") if a == "walk.mcap" else a for a in argv]
-            procs.append(subprocess.Popen(argv, cwd=ROOT, env=_env(domain), stdout=subprocess.PIPE,
-                                          stderr=subprocess.PIPE, text=True))
-        results = [p.communicate(timeout=300) for p in procs]
+            with open(out_path, "w") as out, open(err_path, "w") as err:
+                procs.append(subprocess.Popen(argv, cwd=ROOT, env=_env(domain), stdout=out,
+                                              stderr=err, text=True))
+        for p in procs:
+            p.wait(timeout=300)
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
-                p.communicate()
-    for p, (out, err) in zip(procs, results):
-        assert p.returncode == 0, (p.args[0], p.returncode, err[-2000:])
+                p.wait()
+    for p, (_out, err_path) in zip(procs, logs.values()):
+        if p.returncode != 0:
+            pytest.fail(f"{p.args[0]} exited {p.returncode}; its stderr:\n"
+                        f"{err_path.read_text()[-12000:]}")
     bag = open_bag(str(tmp_path / "walk.mcap"))
     assert not bag.recovered and bag.metadata["biped_walker/run"]["state"] == "done", bag.metadata
     assert bag.topics["/step_summary"].count == 300, bag.topics["/step_summary"]
