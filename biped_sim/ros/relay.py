@@ -73,7 +73,7 @@ CLOSE_TIMEOUT_S = 1.0
 BURST_S = 0.2
 
 
-def burst_for(rate: float) -> int:
+def burst_for(rate: int) -> int:
     """The token bucket's size for ``rate`` messages/s (:data:`BURST_S` of it, at least 1)."""
     return max(1, math.ceil(rate * BURST_S))
 
