@@ -13,6 +13,7 @@
  *   capacity    the queue's bound in messages; when full the oldest is dropped (keep_last)
  *   gather_s    after a wake-up from an empty queue, wait this long so that a burst is sent
  *               together: the reader's listener then wakes once per burst, not per message
+ *               (cut short by a prompt question: put_bundle)
  *   batch       run the thread under SCHED_BATCH: its wake-ups never preempt the walk
  * put(publisher_address, data) -> bool   queue a copy of the bytes (False: stopped, over the
  *                                        publisher's rate, or out of memory: counted dropped)
@@ -27,13 +28,17 @@
  * freeze_clock(ns)                       the buckets' clock stands at ns (tests; 0: the real
  *                                        CLOCK_MONOTONIC again)
  * route(index, publisher_address)        the publisher of a bundle's topic index (0: none)
- * put_bundle(data, question=-1) -> int  queue the records of a bundle (biped_sim/ros/bundle.py:
+ * put_bundle(data, question=-1, prompt=False) -> int
+ *                                        queue the records of a bundle (biped_sim/ros/bundle.py:
  *                                        the CDR bytes of a std_msgs/UInt8MultiArray of records)
  *                                        whose topic has a route; the last record, when its topic
  *                                        index is `question`, whatever its writer's rate (a step
- *                                        start or a heel strike: a foreign controller answers it);
- *                                        returns how many were queued
- * stats() -> dict                        sent, dropped, limited, failed, queued, busy_s
+ *                                        start or a heel strike: a foreign controller answers it),
+ *                                        and with `prompt` it is sent at once, not after the
+ *                                        gather (a foreign controller waits for it); returns how
+ *                                        many were queued
+ * stats() -> dict                        sent, dropped, limited, failed, queued, busy_s,
+ *                                        prompted (gathers a prompt question cut short)
  * live_threads() -> int                  relay threads still running in the process
  * stop(timeout_s=1.0) -> bool            send what is queued, end the thread; False when it
  *                                        is still inside a send after timeout_s: it then sends
@@ -41,6 +46,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <errno.h>
 #include <pthread.h>
 #include <sched.h>
 #include <signal.h>
@@ -78,11 +84,13 @@ typedef struct {
     item *ring;
     size_t cap, head, count;
     int running, idle, batch, exited;
+    int gathering;                      /* the thread waits out the gather */
+    int prompt;                         /* a prompt question is queued: the gather ends now */
     int abandoned;                      /* send nothing more: a stop timed out, or no Relay */
     int orphaned;                       /* the Relay is gone: the thread frees the state */
     long gather_ns;
     publish_fn fn;
-    unsigned long long sent, dropped, failed, limited;
+    unsigned long long sent, dropped, failed, limited, prompted;
     int64_t busy_since_ns;              /* CLOCK_MONOTONIC when the current send began; 0 idle */
     int64_t rate_per_s;                 /* 0: no limit */
     int64_t burst;                      /* bucket size, whole messages */
@@ -117,19 +125,25 @@ static void free_state(relay_state *s) {
     free(s);
 }
 
-/* called with s->mu held: wait for work; after an idle wait, gather a burst */
+/* called with s->mu held: wait for work; after an idle wait, gather a burst for gather_ns
+ * (CLOCK_MONOTONIC, the condition's clock), unless a prompt question or a stop ends it */
 static void wait_for_work(relay_state *s) {
     if (s->count > 0 || !s->running)
         return;
+    s->prompt = 0;                      /* the queue is empty: every prompt question was sent */
     s->idle = 1;
     while (s->running && s->count == 0)
         pthread_cond_wait(&s->cv, &s->mu);
     s->idle = 0;
     if (s->gather_ns > 0 && s->running) {
-        struct timespec ts = {s->gather_ns / 1000000000L, s->gather_ns % 1000000000L};
-        pthread_mutex_unlock(&s->mu);
-        nanosleep(&ts, NULL);
-        pthread_mutex_lock(&s->mu);
+        int64_t until = now_ns() + s->gather_ns;
+        struct timespec ts = {(time_t)(until / 1000000000LL), (long)(until % 1000000000LL)};
+        s->gathering = 1;
+        while (s->running && !s->prompt
+               && pthread_cond_timedwait(&s->cv, &s->mu, &ts) != ETIMEDOUT) {}
+        s->gathering = 0;
+        if (s->prompt)                  /* cut short, or not begun */
+            s->prompted++;
     }
 }
 
@@ -202,7 +216,11 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     s->burst = 1;
     s->running = 1;
     pthread_mutex_init(&s->mu, NULL);
-    pthread_cond_init(&s->cv, NULL);
+    pthread_condattr_t ca;              /* the gather's deadline is on CLOCK_MONOTONIC */
+    pthread_condattr_init(&ca);
+    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
+    pthread_cond_init(&s->cv, &ca);
+    pthread_condattr_destroy(&ca);
     __atomic_add_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
     if (pthread_create(&r->thread, NULL, loop, s) != 0) {
         __atomic_sub_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
@@ -436,7 +454,7 @@ static int check_bundle(const unsigned char *d, Py_ssize_t len, const unsigned c
  * its topic index is `question`, passes whatever its writer's rate (a question a controller
  * must answer: never thinned). How many were queued. */
 static Py_ssize_t put_records(relay_state *s, const unsigned char *d, const unsigned char *end,
-                              int question) {
+                              int question, int prompt) {
     int64_t now = bucket_clock(s);
     Py_ssize_t queued = 0;
     for (const unsigned char *at = d + BUNDLE_HEAD; at < end;) {
@@ -445,8 +463,12 @@ static Py_ssize_t put_records(relay_state *s, const unsigned char *d, const unsi
         void *publisher = index < MAX_ROUTES ? s->routes[index] : NULL;
         const unsigned char *next = at + RECORD_HEAD + size;
         int asked = next == end && (int)index == question;
-        if (publisher && (asked || admit(s, publisher, now)))
-            queued += enqueue(s, publisher, (const char *)at + RECORD_HEAD, size);
+        if (publisher && (asked || admit(s, publisher, now))) {
+            int ok = enqueue(s, publisher, (const char *)at + RECORD_HEAD, size);
+            queued += ok;
+            if (ok && asked && prompt)
+                s->prompt = 1;
+        }
         at = next;
     }
     return queued;
@@ -454,8 +476,8 @@ static Py_ssize_t put_records(relay_state *s, const unsigned char *d, const unsi
 
 static PyObject *Relay_put_bundle(Relay *r, PyObject *args) {
     PyObject *data;
-    int question = -1;
-    if (!PyArg_ParseTuple(args, "O|i", &data, &question))
+    int question = -1, prompt = 0;
+    if (!PyArg_ParseTuple(args, "O|ip", &data, &question, &prompt))
         return NULL;
     relay_state *s = state_of(r);
     if (!s)
@@ -468,8 +490,11 @@ static PyObject *Relay_put_bundle(Relay *r, PyObject *args) {
     if (!check_bundle((const unsigned char *)buf, len, &end))
         return NULL;
     pthread_mutex_lock(&s->mu);
-    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, end, question) : 0;
+    Py_ssize_t queued = s->running ? put_records(s, (const unsigned char *)buf, end, question,
+                                                 prompt) : 0;
     wake(s);
+    if (s->prompt && s->gathering)      /* the gather ends now: a controller waits */
+        pthread_cond_signal(&s->cv);
     pthread_mutex_unlock(&s->mu);
     return PyLong_FromSsize_t(queued);
 }
@@ -477,17 +502,18 @@ static PyObject *Relay_put_bundle(Relay *r, PyObject *args) {
 static PyObject *Relay_stats(Relay *r, PyObject *unused) {
     relay_state *s = r->s;
     if (!s)
-        return Py_BuildValue("{sisisisisisd}", "sent", 0, "dropped", 0, "limited", 0, "failed", 0,
-                             "queued", 0, "busy_s", 0.0);
+        return Py_BuildValue("{sisisisisisdsi}", "sent", 0, "dropped", 0, "limited", 0, "failed", 0,
+                             "queued", 0, "busy_s", 0.0, "prompted", 0);
     pthread_mutex_lock(&s->mu);
     unsigned long long sent = s->sent, dropped = s->dropped, failed = s->failed;
-    unsigned long long limited = s->limited;
+    unsigned long long limited = s->limited, prompted = s->prompted;
     Py_ssize_t queued = (Py_ssize_t)s->count;
     int64_t busy = s->busy_since_ns;
     pthread_mutex_unlock(&s->mu);
     double busy_s = busy ? (double)(now_ns() - busy) / 1e9 : 0.0;
-    return Py_BuildValue("{sKsKsKsKsnsd}", "sent", sent, "dropped", dropped, "limited", limited,
-                         "failed", failed, "queued", queued, "busy_s", busy_s);
+    return Py_BuildValue("{sKsKsKsKsnsdsK}", "sent", sent, "dropped", dropped, "limited", limited,
+                         "failed", failed, "queued", queued, "busy_s", busy_s,
+                         "prompted", prompted);
 }
 
 static PyObject *Relay_stop(Relay *r, PyObject *args) {
@@ -563,11 +589,12 @@ static PyMethodDef Relay_methods[] = {
     {"route", (PyCFunction)Relay_route, METH_VARARGS,
      "route(index, publisher_address): the publisher of a bundle's topic index (0: none)"},
     {"put_bundle", (PyCFunction)Relay_put_bundle, METH_VARARGS,
-     "put_bundle(data, question=-1): queue the routed records of a bundle's CDR bytes (the last "
-     "one, if of topic index question, whatever the rate); how many were queued"},
+     "put_bundle(data, question=-1, prompt=False): queue the routed records of a bundle's CDR "
+     "bytes (the last one, if of topic index question, whatever the rate, and with prompt at "
+     "once, not after the gather); how many were queued"},
     {"stats", (PyCFunction)Relay_stats, METH_NOARGS,
      "stats(): sent, dropped (queue full, or out of memory), limited (over the rate), failed "
-     "(rcl error), queued, busy_s (current send)"},
+     "(rcl error), queued, busy_s (current send), prompted (gathers cut short)"},
     {"stop", (PyCFunction)Relay_stop, METH_VARARGS,
      "stop(timeout_s=1.0): send what is queued, end the thread; False when still sending"},
     {NULL, NULL, 0, NULL}

@@ -21,7 +21,9 @@ the node that publishes it (the simulator; the controller for its two commands):
   crawls through a dead reader's shared-memory port then holds only that participant's
   transport, never the one the walk's own writers send to the recorder and the controller by.
   The thread sends in bursts (it waits :data:`GATHER_S` after a wake-up) under ``SCHED_BATCH``,
-  so neither it nor the readers it wakes preempt the walk for every message. Its queue holds
+  so neither it nor the readers it wakes preempt the walk for every message; a question goes
+  out at once, without the gather, while a foreign controller is there to answer it
+  (:attr:`PublicRelay.prompt`). Its queue holds
   :data:`CAPACITY` messages; when a stuck send lets it fill, the oldest is dropped, as a
   keep_last writer drops for a reader that does not keep up (counted, in the node's final
   status). The simulator hands it each bundle it sends the recorder whole
@@ -58,8 +60,11 @@ from biped_sim.ros import bundle, node_support
 #: walk: a stuck send loses foreign readers at most this much, and memory stays bounded)
 CAPACITY = 4096
 #: s the relay waits after a wake-up before it sends, so that a burst goes out together
-#: (one wake-up of a reader's listener per burst); the latency this adds for foreign readers
-GATHER_S = 0.001
+#: (one wake-up of a reader's listener per burst); the latency this adds for foreign readers.
+#: Measured beside a slow foreign reader (README "A slow reader"): 10 ms cut the reader's
+#: wake-ups about 3 times against 1 ms. A question a foreign controller answers does not wait
+#: it (:attr:`PublicRelay.prompt`)
+GATHER_S = 0.01
 #: s an unnamed matched reader of a topic some of the stack's nodes read on both names waits
 #: before it counts as foreign: our own nodes are named well within it (so they never get
 #: copies they drop, and a bag's relay counts stay 0 without a foreign reader); a reader that
@@ -134,6 +139,9 @@ class PublicRelay:
         self._since: dict[str, float] = dict.fromkeys(self.pubs, 0.0)     # the count changed
         self._named: dict[str, tuple[int, int, bool]] = dict.fromkeys(self.pubs, (0, 0, True))
         self._put = self._thread.put
+        #: a question (offer_bundle's) goes out at once, without the gather: a foreign controller
+        #: waits for it (the simulator sets it at every step start)
+        self.prompt = False
         self.rate = 0                           # messages/s of each limited writer (0: no limit)
         self.set_rate(rate)
         self.closed = False
@@ -193,13 +201,13 @@ class PublicRelay:
         recorder) whose topics have a foreign reader: one call per bundle, the records parsed
         and queued in C. ``question``: the bundle's last record is a message of this topic
         that a controller answers (a step start, a heel strike), and it goes out whatever the
-        rate: a foreign controller never misses a question."""
+        rate: a foreign controller never misses a question; with :attr:`prompt`, at once."""
         if self._bundled_live:
-            self._thread.put_bundle(data, self._index.get(question, -1))
+            self._thread.put_bundle(data, self._index.get(question, -1), self.prompt)
 
     def stats(self) -> dict:
         """sent, dropped (the queue was full, or out of memory), limited (over the rate),
-        failed (rcl refused), queued, busy_s."""
+        failed (rcl refused), queued, busy_s, prompted (gathers a question cut short)."""
         return self._thread.stats()
 
     def close(self, timeout: float = CLOSE_TIMEOUT_S) -> Optional[str]:
@@ -229,12 +237,13 @@ class RelayOwner:
 
     def relay_stats(self) -> dict:
         """The final status' counts of the public copies: relay_sent, relay_dropped (the queue
-        was full), relay_limited (over the relay's rate)."""
+        was full), relay_limited (over the relay's rate), relay_prompted (questions sent
+        without the gather, for a foreign controller)."""
         if self.relay is None:
             return {}
         stats = self.relay.stats()
         return {"relay_sent": stats["sent"], "relay_dropped": stats["dropped"],
-                "relay_limited": stats["limited"]}
+                "relay_limited": stats["limited"], "relay_prompted": stats["prompted"]}
 
     def destroy_node(self):
         why = self.relay.close() if self.relay is not None else None

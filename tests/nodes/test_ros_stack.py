@@ -679,7 +679,10 @@ def test_a_foreign_controller_on_the_public_names_drives_a_recorded_walk(tmp_pat
                     for *_x, d in iter_messages(path, ["/" + contract.HEEL_IMPULSE_CMD])]
         assert torques == user.sent[contract.HIP_TORQUE_CMD] and len(torques) == 30
         assert impulses == user.sent[contract.HEEL_IMPULSE_CMD] and len(impulses) == 30
-        assert int(_final_statuses(path)[contract.SIMULATOR_NODE]["relay_limited"]) > 30 * 50
+        final = _final_statuses(path)[contract.SIMULATOR_NODE]
+        assert int(final["relay_limited"]) > 30 * 50
+        # the simulator saw a foreign controller: its questions went out without the gather
+        assert int(final["relay_prompted"]) > 0, final
     finally:
         user.close()
         rclpy.try_shutdown(context=ctx)

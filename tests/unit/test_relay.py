@@ -365,3 +365,35 @@ def test_a_public_command_writer_counts_only_for_a_named_foreign_node():
     assert not node_support.hears_command_writer(node(node_support.UNKNOWN_NODE), sub(0), sub(1))
     assert node_support.hears_command_writer(node("users_controller"), sub(0), sub(1))
     assert not node_support.hears_command_writer(node("users_controller"), sub(0), sub(0))
+
+
+@pytest.mark.parametrize("prompt", [True, False])
+def test_a_prompt_question_ends_the_gather_another_bundle_waits_it_out(prompt):
+    """put_bundle(data, question, prompt=True) (a foreign controller waits for the question):
+    the thread sends without waiting out its gather, and counts it (``prompted``); without
+    prompt, or when the last record is not the question, the gather is waited out. Counted, not
+    timed: the thread counts before it sends, and the test waits for the send (a deadline far
+    above the gather either way)."""
+    from biped_sim.ros import bundle
+    t = bundle.BUNDLED
+    sink = Sink()
+    r = _relay.Relay(sink.address, 10, 0.5)
+    r.route(0, 10)
+    r.route(1, 20)
+    r.put_bundle(_bundle_of([(t[1], b"m"), (t[0], b"q")]), 1, True)     # q is not of index 1
+    _wait_sent(sink, 2)
+    assert r.stats()["prompted"] == 0
+    r.put_bundle(_bundle_of([(t[1], b"m"), (t[0], b"q")]), 0, prompt)
+    _wait_sent(sink, 3)
+    assert r.stats()["prompted"] == int(prompt)
+    assert r.stop(10.0) is True
+    assert [d for _, d in sink.got] == [b"m", b"q"] * 2
+
+
+def _wait_sent(sink: Sink, n: int, timeout: float = 30.0) -> None:
+    """Until the sink got ``n`` messages (a deadline, far above any gather)."""
+    import time
+    t_end = time.monotonic() + timeout
+    while len(sink.got) < n:
+        assert time.monotonic() < t_end, f"the relay sent {len(sink.got)} of {n} messages"
+        time.sleep(0.005)
