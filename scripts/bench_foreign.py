@@ -68,7 +68,9 @@ from biped_sim.bag.reader import iter_messages  # noqa: E402
 CLI = [sys.executable, "-m", "biped_sim.app.cli"]
 READER = [sys.executable, str(ROOT / "scripts" / "foreign_reader.py")]
 MODES = {"one": [], "processes": ["--processes"]}
-READERS = {"none": None, "kill": [], "stall": ["--stall"], "slow": ["--sleep", "0.02"]}
+READERS = {"none": None, "kill": [], "stall": ["--stall"], "slow": ["--sleep", "0.02"],
+           # the slow reader attached and detached by turns (scripts/bench_attach.py)
+           "toggle": ["--sleep", "0.02", "--toggle", "3,3"]}
 DOMAINS = (100, 101, 102, 103)  # ids no test of the suite uses (the e2e test passes its own)
 KEEP_BAGS = False           # --keep: the bags of failed runs stay beside their logs
 ATTACH_AT = 0.1            # --attach during: the reader starts at this fraction of the bag
@@ -191,6 +193,7 @@ class Result:
     published: dict = field(default_factory=dict)
     step_ns: list = field(default_factory=list)          # the step summaries' log times (ns)
     matched_wall_ns: Optional[int] = None                # the reader matched, wall clock (ns)
+    toggles: list = field(default_factory=list)          # (on / off, wall ns): --toggle
 
     def rate_from(self, k0: int) -> Optional[float]:
         """Steps/s from step ``k0`` to the last one (log times of the step summaries)."""
@@ -317,6 +320,8 @@ def run_walk(variant: str, mode: str, steps: int, domain: int, work: Path, *,
             if t_match is not None:          # monotonic -> wall clock, the bag's log times
                 res.matched_wall_ns = time.time_ns() - int((time.monotonic() - t_match) * 1e9)
             ev = reader.finish()
+            res.toggles = [(e["event"], e["wall_ns"]) for e in reader.events
+                           if e.get("event") in ("on", "off")]
             if ev is not None:
                 res.reader_received = ev["received"].get("joint_states")
         out.seek(0)
@@ -549,6 +554,17 @@ class Bench:
                     self.walk("kill", mode, kill_bytes=max(int(base.bag_bytes * a.kill_at), 1))
 
 
+def parse_domains(p: argparse.ArgumentParser, text: str) -> list[int]:
+    """``--domains`` (comma-separated ids) as a list, or ``p.error`` (exit 2) naming it."""
+    try:
+        domains = [int(d) for d in text.split(",") if d]
+    except ValueError:
+        p.error(f"--domains takes numbers: {text}")
+    if not domains:
+        p.error("--domains: none given")
+    return domains
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=int, default=10, help="SIGKILL runs per mode (default 10)")
@@ -580,12 +596,7 @@ def parse_args(argv=None):
     args.variants = [v for v in args.variants.split(",") if v]
     args.modes = [m for m in args.modes.split(",") if m]
     args.attach = [t for t in args.attach.split(",") if t]
-    try:
-        args.domains = [int(d) for d in args.domains.split(",") if d]
-    except ValueError:
-        p.error(f"--domains takes numbers: {args.domains}")
-    if not args.domains:
-        p.error("--domains: none given")
+    args.domains = parse_domains(p, args.domains)
     if any("=" not in kv for kv in args.run_env):
         p.error("--run-env takes NAME=VALUE")
     args.run_env = dict(kv.split("=", 1) for kv in args.run_env)

@@ -7,6 +7,9 @@ bridge): a node the stack does not know about, reliable + keep_all by default (w
 ``ros2 topic echo --qos-reliability reliable --qos-history keep_all`` asks for). It can be slow
 (``--sleep S`` in every callback), stall (``--stall``: subscribe, never take a message; or
 ``--stall-after N``: take N messages, then never again), or be SIGKILLed by whoever started it.
+``--toggle ON,OFF`` attaches and detaches it by turns (subscriptions made for ON s, destroyed
+for OFF s, starting detached), so that one walk can be timed with and without it
+(``scripts/bench_attach.py``).
 
 stdout: one JSON object per line, so a harness can wait for a condition instead of sleeping::
 
@@ -14,6 +17,7 @@ stdout: one JSON object per line, so a harness can wait for a condition instead 
     {"event": "matched", "topics": {"joint_states": 1, ...}}           matched writers changed
     {"event": "first", "topic": "joint_states"}                        first message taken
     {"event": "stalled", "received": {...}}                            --stall-after reached
+    {"event": "on" | "off", "wall_ns": N}            --toggle: subscribed / unsubscribed at N
     {"event": "exit", "received": {...}, "matched": {...}, ...}        on SIGINT / SIGTERM
 
 The domain id comes from ``ROS_DOMAIN_ID``; discovery defaults to LOCALHOST
@@ -31,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -66,23 +71,35 @@ def make_qos(args):
 class ForeignReader:
     """The subscriptions and their counts (no node class of the stack: a stranger to it)."""
 
-    def __init__(self, ctx, args):
+    def __init__(self, ctx, args, subscribe: bool = True):
         import rclpy
         self.args = args
         self.node = rclpy.create_node(args.name, context=ctx)
-        self.received: dict[str, int] = {}
+        # every topic `ros2 topic list` shows: the hidden ones (_biped/...) are the stack's own
+        self.topics = [t for t in contract.topics()
+                       if not t.name.startswith(contract.INTERNAL_NS + "/")]
+        self.received: dict[str, int] = {t.name: 0 for t in self.topics}
         self.taken = 0
         self.stalled = False
-        qos = make_qos(args)
+        self.qos = make_qos(args)
         self.subs = {}
-        # every topic `ros2 topic list` shows: the hidden ones (_biped/...) are the stack's own
-        for t in (t for t in contract.topics() if not t.name.startswith(contract.INTERNAL_NS + "/")):
-            self.received[t.name] = 0
+        if subscribe:
+            self.subscribe()
+        self.qos_text = dict(reliability=self.qos.reliability.name.lower(),
+                             history=self.qos.history.name.lower(), depth=int(self.qos.depth))
+
+    def subscribe(self) -> None:
+        """A subscription to every public topic."""
+        for t in self.topics:
             self.subs[t.name] = self.node.create_subscription(
-                node_support.msg_class(t.type), t.name, self._callback_for(t.name), qos,
-                raw=args.raw)
-        self.qos_text = dict(reliability=qos.reliability.name.lower(),
-                             history=qos.history.name.lower(), depth=int(qos.depth))
+                node_support.msg_class(t.type), t.name, self._callback_for(t.name), self.qos,
+                raw=self.args.raw)
+
+    def unsubscribe(self) -> None:
+        """No subscription any more (the counts stay)."""
+        for sub in self.subs.values():
+            self.node.destroy_subscription(sub)
+        self.subs = {}
 
     def _callback_for(self, name: str):
         def message_callback(_msg) -> None:
@@ -103,8 +120,14 @@ def loop(reader: ForeignReader, executor, stop, args) -> None:
     """Spin (or, stalled, only watch the graph) until a signal."""
     last: dict[str, int] = {}
     next_look = 0.0
+    next_toggle = time.monotonic() + args.toggle[1] if args.toggle else math.inf
     while not stop:
         now = time.monotonic()
+        if now >= next_toggle:
+            on = not reader.subs
+            reader.subscribe() if on else reader.unsubscribe()
+            emit("on" if on else "off", wall_ns=time.time_ns())
+            next_toggle = now + args.toggle[0 if on else 1]
         if now >= next_look:
             next_look = now + 0.02
             matched = reader.matched()
@@ -137,6 +160,8 @@ def parse_args(argv=None):
                    help="take N messages, then never spin again")
     p.add_argument("--raw", action="store_true",
                    help="take serialized bytes (no deserialization)")
+    p.add_argument("--toggle", metavar="ON,OFF",
+                   help="attach for ON s, detach for OFF s, by turns, starting detached")
     p.add_argument("--name", default="foreign_reader", help="node name (default foreign_reader)")
     p.add_argument("--stack-profile", action="store_true",
                    help="use the stack's Fast DDS profile (msg_configs/fastdds_profile.xml, set "
@@ -146,6 +171,13 @@ def parse_args(argv=None):
         p.error("--depth must be >= 1")
     if args.sleep < 0:
         p.error("--sleep must be >= 0")
+    if args.toggle is not None:
+        try:
+            args.toggle = tuple(float(x) for x in args.toggle.split(","))
+        except ValueError:
+            args.toggle = ()
+        if len(args.toggle) != 2 or not all(0 < x < 3600 for x in args.toggle):
+            p.error(f"--toggle takes ON,OFF in seconds, each in (0, 3600): {args.toggle!r}")
     return args
 
 
@@ -161,7 +193,7 @@ def main(argv=None) -> int:
     ctx = node_support.init_context([], node_support.env_domain_id())
     reader = executor = None
     try:
-        reader = ForeignReader(ctx, args)
+        reader = ForeignReader(ctx, args, subscribe=not args.toggle)
         executor = EventsExecutor(context=ctx)
         executor.add_node(reader.node)
         emit("subscribed", topics=list(reader.subs), qos=reader.qos_text, pid=os.getpid(),

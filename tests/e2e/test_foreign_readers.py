@@ -3,11 +3,12 @@
 A reliable keep_all subscriber in another process (``scripts/foreign_reader.py``, what
 ``ros2 topic echo`` or a visualisation bridge is to the stack) subscribes to every topic of
 the contract before the run starts; then it is SIGKILLed mid-run (one process and
-``--processes``), or it stalls (never takes a message), or it is slow (20 ms a callback). In
+``--processes``), or it stalls (never takes a message), or it is slow (20 ms a callback), or it
+is slow and comes and goes (subscribes for 3 s, unsubscribes for 3 s, by turns). In
 every case the run walks every step, exits 0 without a traceback, and the bag holds every
 message the run published (the run report's ``published`` against its ``recorded`` and
 against ``biped-walk info BAG --json``). The four runs go concurrently, each on its own
-domain id (81, 85-87), paced (``--real-time 50``) so the walk lasts long enough for the reader to
+domain id (81, 85-87, 6), paced (``--real-time 50``) so the walk lasts long enough for the reader to
 match it on a loaded machine; the kill waits for a condition (the reader matched
 ``joint_states`` and the bag holds about a third of its final size), never a fixed sleep. A
 run that hears another stack on its domain fails as CROSSTALK, naming the domain.
@@ -42,7 +43,8 @@ READER_ENV = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(Path(__file__).with_name("ud
 CASES = {"killed-one-process": ("kill", "one", 81),
          "killed-processes": ("kill", "processes", 85),
          "stalled": ("stall", "one", 86),
-         "slow": ("slow", "processes", 87)}
+         "slow": ("slow", "processes", 87),
+         "toggling": ("toggle", "one", 6)}
 
 
 @pytest.fixture(scope="module")
@@ -94,3 +96,13 @@ def test_the_slow_reader_took_messages(results):
     assert r.reader_received is not None and r.reader_received > 0, _describe(r)
     assert r.reader_received < r.published.get("joint_states", 0), (r.reader_received,
                                                                     r.published)
+
+
+def test_the_toggling_reader_detached_in_the_middle_of_the_walk(results):
+    """The toggling case tested what it says: the reader matched the walk, and it destroyed
+    its subscriptions between the walk's first and last step summary (its toggles are
+    3 s apart; the paced walk lasts about 10 s)."""
+    r = results["toggling"]
+    assert r.step_ns, _describe(r)
+    inside = [kind for kind, t in r.toggles if r.step_ns[0] < t < r.step_ns[-1]]
+    assert "off" in inside, (r.toggles, r.step_ns[0], r.step_ns[-1])
