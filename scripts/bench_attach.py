@@ -12,18 +12,23 @@ while one long walk runs. Each attached window is compared with the detached win
 before and after it, so the machine's drift cancels out at the scale of seconds, not minutes.
 
 The rate of a window is the step summaries the bag logged in it over its length (log times:
-the simulator's wall clock when it published, the same clock as the reader's events). Only
-windows wholly inside the walk count. An attached window includes the subscriptions' creation
-and matching and the first messages' repairs (a cost of attaching, counted against the
-reader). Printed per walk: each window pair's ratio; over all walks of a mode: the median of
-the pair ratios with a 95 % bootstrap interval, and the pooled ratio (steps / s attached over
-steps / s detached). As a check of the method, the same windows give each detached window
-against the detached ones 6 s before and after it (A/A): medians 95-112 % per walk on this
-host, single windows 61-136 %: a walk's median of about ten pairs is good to about 5-10 %, so
-a verdict takes several walks.
-The exit code is 1 if a walk was not clean (crash, loss) or a median is below 90 %.
+the simulator's wall clock when it published, the same clock as the reader's events, taken
+right before it subscribes or unsubscribes). Only windows wholly inside the walk count. The
+ratios are printed twice: over whole windows (an attached window then includes the matching
+and the first repairs, a cost counted against the reader; a detached one begins while the
+reader unmatches and frees its history, which slows it, in the reader's favour), and without
+the first ``--guard`` s of every window (neither transient). Per mode:
 
-    .venv/bin/python scripts/bench_attach.py --modes processes,one --walks 2 --steps 20000
+- the median of the pair ratios, with a 95 % interval from a moving-block bootstrap (blocks of
+  two neighbouring pairs within a walk: two neighbours share a detached window);
+- the pooled ratio per walk (mean attached rate over mean detached rate);
+- an A/A check of the method: each detached window against the detached ones beside it (6 s
+  before and after), whose median should be about 100 %.
+
+The exit code is 1 if a walk was not clean (crash, loss) or a median without the guard's
+transients is below 90 %.
+
+    .venv/bin/python scripts/bench_attach.py --modes processes,one --walks 3 --steps 20000
 
 ``--domains`` (default 164-167) must be ids no test or other bench is using at the time.
 """
@@ -47,37 +52,50 @@ TARGET = 0.9
 RESAMPLES = 4000
 
 
-def median_interval(xs: list[float], level: float = 0.95) -> tuple[float, float]:
-    """A percentile-bootstrap interval of the median of ``xs`` (seeded)."""
+def median_interval(series: list[list[float]], level: float = 0.95,
+                    block: int = 2) -> tuple[float, float]:
+    """A moving-block bootstrap interval of the median of the pooled ``series`` (one list of
+    ratios per walk, in order; blocks of ``block`` neighbours within a walk, seeded)."""
     rng = random.Random(0)
-    meds = sorted(statistics.median(rng.choices(xs, k=len(xs))) for _ in range(RESAMPLES))
+    blocks = [xs[i:i + block] for xs in series for i in range(max(len(xs) - block + 1, 1))]
+    n = sum(len(xs) for xs in series)
+    meds = []
+    for _ in range(RESAMPLES):
+        draw: list[float] = []
+        while len(draw) < n:
+            draw += rng.choice(blocks)
+        meds.append(statistics.median(draw[:n]))
+    meds.sort()
     tail = (1 - level) / 2
     return meds[int(tail * RESAMPLES)], meds[min(int((1 - tail) * RESAMPLES), RESAMPLES - 1)]
 
 
-def windows(toggles: list, step_ns: list) -> list[tuple[str, float]]:
+def windows(toggles: list, step_ns: list, guard_s: float = 0.0) -> list[tuple[str, float]]:
     """(``on`` / ``off``, steps/s) of each window between two toggles wholly inside the walk
-    (between its first and its last step summary), in order."""
+    (between its first and its last step summary), in order, its first ``guard_s`` left out."""
     if not step_ns:
         return []
     out = []
     for (kind, a), (_next, b) in zip(toggles, toggles[1:]):
-        if a < step_ns[0] or b > step_ns[-1] or b <= a:
+        a0 = a + int(guard_s * 1e9)
+        if a < step_ns[0] or b > step_ns[-1] or b <= a0:
             continue
-        n = sum(1 for t in step_ns if a <= t < b)
-        out.append((kind, n / ((b - a) / 1e9)))
+        n = sum(1 for t in step_ns if a0 <= t < b)
+        out.append((kind, n / ((b - a0) / 1e9)))
     return out
 
 
-def pair_ratios(wins: list[tuple[str, float]]) -> list[float]:
-    """Each attached window's rate over the mean of the detached windows beside it (the one
-    before and the one after, those that exist)."""
+def pair_ratios(wins: list[tuple[str, float]], kind: str = "on") -> list[float]:
+    """Each ``kind`` window's rate over the mean of the detached windows beside it: for
+    ``on``, the one before and the one after; for ``off`` (the A/A check), the detached ones
+    two windows before and after."""
     out = []
-    for i, (kind, rate) in enumerate(wins):
-        if kind != "on":
+    reach = (1,) if kind == "on" else (2,)
+    for i, (k, rate) in enumerate(wins):
+        if k != kind:
             continue
-        off = [r for j in (i - 1, i + 1) if 0 <= j < len(wins) and wins[j][0] == "off"
-               for r in [wins[j][1]]]
+        off = [wins[j][1] for d in reach for j in (i - d, i + d)
+               if 0 <= j < len(wins) and wins[j][0] == "off"]
         if off and statistics.mean(off) > 0:
             out.append(rate / statistics.mean(off))
     return out
@@ -90,6 +108,20 @@ def pooled(wins: list[tuple[str, float]]) -> Optional[float]:
     return statistics.mean(on) / statistics.mean(off) if on and off and statistics.mean(off) else None
 
 
+def verdict(name: str, series: list[list[float]]) -> tuple[Optional[float], str]:
+    """The median of the pooled ``series`` and a line about it."""
+    xs = [x for walk in series for x in walk]
+    if not xs:
+        return None, f"{name}: no window pairs (walks too short for --on/--off?)"
+    med = statistics.median(xs)
+    text = f"{name}: median of {len(xs)} {100 * med:.1f} %"
+    if len(xs) > 1:
+        lo, hi = median_interval(series)
+        q = statistics.quantiles(xs, n=4)
+        text += f" (95 % interval {100 * lo:.1f}-{100 * hi:.1f} %, quartiles {100 * q[0]:.1f}-{100 * q[2]:.1f} %)"
+    return med, text
+
+
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -100,21 +132,52 @@ def parse_args(argv=None):
     p.add_argument("--steps", type=int, default=20000, help="steps per walk (default 20000)")
     p.add_argument("--on", type=float, default=3.0, help="s attached per turn (default 3)")
     p.add_argument("--off", type=float, default=3.0, help="s detached per turn (default 3)")
+    p.add_argument("--guard", type=float, default=0.5,
+                   help="s left out at the start of every window in the second verdict "
+                        "(default 0.5)")
     p.add_argument("--run-timeout", type=float, default=600.0,
                    help="wall s a walk may take before it counts as a hang (default 600)")
     p.add_argument("--domains", default="164,165,166,167",
                    help="ROS domain ids to use in turn (default %(default)s)")
-    p.add_argument("--json", metavar="OUT", help="write the windows of every walk to this file")
+    p.add_argument("--json", metavar="OUT",
+                   help="write every walk (its toggles, step times and windows) to this file")
     args = p.parse_args(argv)
-    args.modes = [m for m in args.modes.split(",") if m]
+    modes = args.modes
+    args.modes = [m for m in modes.split(",") if m]
     if not args.modes or any(m not in bf.MODES for m in args.modes):
-        p.error(f"--modes takes one, processes: {args.modes}")
+        p.error(f"--modes {modes!r}: give one, processes or both, comma-separated")
     args.domains = bf.parse_domains(p, args.domains)
-    if args.walks < 1 or args.steps < 100:
-        p.error("--walks >= 1 and --steps >= 100")
-    if not (0 < args.on < 600 and 0 < args.off < 600):
-        p.error(f"--on and --off take seconds in (0, 600): {args.on}, {args.off}")
+    if args.walks < 1:
+        p.error(f"--walks {args.walks}: give 1 or more")
+    if args.steps < 100:
+        p.error(f"--steps {args.steps}: give 100 or more (a window needs a few seconds of walk)")
+    for name in ("on", "off"):
+        if not 0 < getattr(args, name) < 600:
+            p.error(f"--{name} {getattr(args, name)}: give seconds in (0, 600)")
+    if not 0 <= args.guard < min(args.on, args.off):
+        p.error(f"--guard {args.guard}: give seconds in [0, min(--on, --off))")
+    if not 0 < args.run_timeout < 86400:
+        p.error(f"--run-timeout {args.run_timeout}: give seconds in (0, 86400)")
     return args
+
+
+def one_walk(args, mode: str, domain: int, work: Path, w: int) -> dict:
+    """One walk with the toggling reader; its record (windows with and without the guard)."""
+    res = bf.run_walk("toggle", mode, args.steps, domain, work, timeout=args.run_timeout)
+    rec = dict(mode=mode, walk=w, ok=res.ok, missing=res.n_missing, rate=res.rate,
+               error=res.error, toggles=res.toggles, step_ns=res.step_ns)
+    for key, guard in (("whole", 0.0), ("guarded", args.guard)):
+        wins = windows(res.toggles, res.step_ns, guard)
+        rec[key] = dict(windows=wins, pairs=pair_ratios(wins), aa=pair_ratios(wins, "off"),
+                        pooled=pooled(wins))
+    whole = rec["whole"]
+    print(f"{mode:9} walk {w}: {'clean' if res.ok else 'NOT CLEAN: ' + res.error}, "
+          f"{res.steps_walked} steps, {res.n_missing} missing, {res.rate or 0:.1f} steps/s; "
+          f"{len(whole['pairs'])} attached windows: "
+          + ", ".join(f"{100 * x:.1f}" for x in whole["pairs"])
+          + (f"; pooled {100 * whole['pooled']:.1f} %" if whole["pooled"] is not None else ""),
+          flush=True)
+    return rec
 
 
 def main(argv=None) -> int:
@@ -122,42 +185,27 @@ def main(argv=None) -> int:
     bf.READERS["toggle"] = ["--sleep", "0.02", "--toggle", f"{args.on:g},{args.off:g}"]
     print(f"bench_attach: {args.steps} steps a walk, the slow reader attached {args.on:g} s / "
           f"detached {args.off:g} s by turns, tree {bf.ROOT}", flush=True)
-    record, bad, medians = [], 0, {}
+    record, failed = [], False
     with tempfile.TemporaryDirectory(prefix="bench_attach_") as tmp:
-        n = 0
         for mode in args.modes:
-            ratios, pools = [], []
-            for w in range(args.walks):
-                domain = args.domains[n % len(args.domains)]
-                n += 1
-                res = bf.run_walk("toggle", mode, args.steps, domain, Path(tmp),
-                                  timeout=args.run_timeout)
-                wins = windows(res.toggles, res.step_ns)
-                each, pool = pair_ratios(wins), pooled(wins)
-                bad += not res.ok
-                ratios += each
-                pools += [pool] if pool else []
-                record.append(dict(mode=mode, walk=w + 1, ok=res.ok, missing=res.n_missing,
-                                   rate=res.rate, windows=wins, pair_ratios=each, pooled=pool))
-                print(f"{mode:9} walk {w + 1}: {'clean' if res.ok else 'NOT CLEAN: ' + res.error}, "
-                      f"{res.steps_walked} steps, {res.n_missing} missing, "
-                      f"{res.rate or 0:.1f} steps/s; {len(each)} attached windows: "
-                      + ", ".join(f"{100 * x:.1f}" for x in each)
-                      + (f"; pooled {100 * pool:.1f} %" if pool else ""), flush=True)
-            med = statistics.median(ratios) if ratios else None
-            medians[mode] = med
-            print(f"walk rate with the slow reader attached / detached ({mode}): median of "
-                  f"{len(ratios)} window pairs "
-                  + (f"{100 * med:.1f} %" if med else "n/a")
-                  + (f" (95 % bootstrap interval {100 * median_interval(ratios)[0]:.1f}-"
-                     f"{100 * median_interval(ratios)[1]:.1f} %, quartiles "
-                     f"{100 * statistics.quantiles(ratios, n=4)[0]:.1f}-"
-                     f"{100 * statistics.quantiles(ratios, n=4)[2]:.1f} %)" if len(ratios) > 1 else "")
-                  + (f", pooled per walk {', '.join(f'{100 * p:.1f}' for p in pools)} %"
-                     if pools else "") + f" (target >= {100 * TARGET:.0f} %)", flush=True)
+            recs = [one_walk(args, mode, args.domains[len(record) % len(args.domains)],
+                             Path(tmp), w + 1) for w in range(args.walks)]
+            record += recs
+            failed |= not all(r["ok"] for r in recs)
+            for key, what in (("whole", "whole windows"),
+                              ("guarded", f"the first {args.guard:g} s of each window left out")):
+                series = [r[key]["pairs"] for r in recs if r["ok"]]
+                med, text = verdict(f"attached / detached ({mode}, {what})", series)
+                pools = [r[key]["pooled"] for r in recs if r["ok"] and r[key]["pooled"] is not None]
+                _, aa = verdict("A/A detached / detached", [r[key]["aa"] for r in recs if r["ok"]])
+                print(f"walk rate with the slow reader {text}; pooled per walk "
+                      f"{', '.join(f'{100 * x:.1f}' for x in pools) or '-'} %; {aa} "
+                      f"(target >= {100 * TARGET:.0f} %)", flush=True)
+                if key == "guarded" and (med is None or med < TARGET):
+                    failed = True
     if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=1))
-    return 1 if bad or any(m is None or m < TARGET for m in medians.values()) else 0
+        Path(args.json).write_text(json.dumps(record))
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

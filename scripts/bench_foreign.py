@@ -38,7 +38,7 @@ slow reader >= 90% of the rate without.
 Exit code 0 when every run with a reader was clean and every rate ratio >= 90%.
 Domain ids 100-103 (one per run, in turn; ``--domains``): no test of the suite uses them, so
 the bench may run beside ``make test`` (tests/e2e/test_foreign_readers.py calls this harness with
-its own ids 81, 85-87). A run that hears another stack on its domain is marked CROSSTALK (the
+its own ids 81, 85-87 and 6). A run that hears another stack on its domain is marked CROSSTALK (the
 reader saw two writers of ``joint_states``, or the bag holds more than the run published), not
 counted as clean. Every process here is started by this script and
 ended by its pid (the run's node processes are in the run's own session: killed with it).
@@ -555,13 +555,14 @@ class Bench:
 
 
 def parse_domains(p: argparse.ArgumentParser, text: str) -> list[int]:
-    """``--domains`` (comma-separated ids) as a list, or ``p.error`` (exit 2) naming it."""
+    """``--domains`` (comma-separated ids, each 0-232: ROS 2's range on Linux) as a list, or
+    ``p.error`` (exit 2) naming it."""
     try:
         domains = [int(d) for d in text.split(",") if d]
     except ValueError:
-        p.error(f"--domains takes numbers: {text}")
-    if not domains:
-        p.error("--domains: none given")
+        p.error(f"--domains {text!r}: give domain ids 0-232, comma-separated")
+    if not domains or not all(0 <= d <= 232 for d in domains):
+        p.error(f"--domains {text!r}: give domain ids 0-232, comma-separated")
     return domains
 
 

@@ -89,11 +89,14 @@ class ForeignReader:
                              history=self.qos.history.name.lower(), depth=int(self.qos.depth))
 
     def subscribe(self) -> None:
-        """A subscription to every public topic."""
+        """A subscription to every public topic. With --toggle, without QoS event handlers:
+        destroying a subscription that has them can deadlock in rmw_fastrtps (node_support's
+        NO_SUB_EVENTS) and has crashed rclpy's EventsExecutor (rclpy#1644)."""
+        events = node_support.NO_SUB_EVENTS if self.args.toggle else None
         for t in self.topics:
             self.subs[t.name] = self.node.create_subscription(
                 node_support.msg_class(t.type), t.name, self._callback_for(t.name), self.qos,
-                raw=self.args.raw)
+                raw=self.args.raw, event_callbacks=events)
 
     def unsubscribe(self) -> None:
         """No subscription any more (the counts stay)."""
@@ -124,9 +127,12 @@ def loop(reader: ForeignReader, executor, stop, args) -> None:
     while not stop:
         now = time.monotonic()
         if now >= next_toggle:
-            on = not reader.subs
-            reader.subscribe() if on else reader.unsubscribe()
-            emit("on" if on else "off", wall_ns=time.time_ns())
+            on, wall_ns = not reader.subs, time.time_ns()   # the window begins with the change
+            if on:
+                reader.subscribe()
+            else:
+                reader.unsubscribe()
+            emit("on" if on else "off", wall_ns=wall_ns)
             next_toggle = now + args.toggle[0 if on else 1]
         if now >= next_look:
             next_look = now + 0.02
@@ -172,12 +178,13 @@ def parse_args(argv=None):
     if args.sleep < 0:
         p.error("--sleep must be >= 0")
     if args.toggle is not None:
+        given = args.toggle
         try:
-            args.toggle = tuple(float(x) for x in args.toggle.split(","))
+            args.toggle = tuple(float(x) for x in given.split(","))
         except ValueError:
             args.toggle = ()
         if len(args.toggle) != 2 or not all(0 < x < 3600 for x in args.toggle):
-            p.error(f"--toggle takes ON,OFF in seconds, each in (0, 3600): {args.toggle!r}")
+            p.error(f"--toggle {given!r}: give ON,OFF in seconds, each in (0, 3600), e.g. 3,3")
     return args
 
 

@@ -182,7 +182,7 @@ def parse_diagnostic_array(d) -> tuple[int, list[dict]]:
 
 #: the status values that depend on the machine's timing, not on the walk: how often the walk
 #: paused for the recorder, and what the public relays sent, dropped or left out over their
-#: rate (foreign readers)
+#: rate (foreign readers), and how often they cut a gather short (a foreign controller)
 TIMING_STATUS_KEYS = frozenset({"recorder_pauses", "relay_sent", "relay_dropped", "relay_limited",
                                 "relay_prompted"})
 

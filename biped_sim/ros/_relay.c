@@ -38,7 +38,8 @@
  *                                        gather (a foreign controller waits for it); returns how
  *                                        many were queued
  * stats() -> dict                        sent, dropped, limited, failed, queued, busy_s,
- *                                        prompted (gathers a prompt question cut short)
+ *                                        prompted (gathers a prompt question cut short or let
+ *                                        begin not at all), gathering (1: waiting one out)
  * live_threads() -> int                  relay threads still running in the process
  * stop(timeout_s=1.0) -> bool            send what is queued, end the thread; False when it
  *                                        is still inside a send after timeout_s: it then sends
@@ -139,8 +140,9 @@ static void wait_for_work(relay_state *s) {
         int64_t until = now_ns() + s->gather_ns;
         struct timespec ts = {(time_t)(until / 1000000000LL), (long)(until % 1000000000LL)};
         s->gathering = 1;
-        while (s->running && !s->prompt
-               && pthread_cond_timedwait(&s->cv, &s->mu, &ts) != ETIMEDOUT) {}
+        int rc = 0;                     /* spurious wake-ups: the same absolute deadline */
+        while (s->running && !s->prompt && rc == 0)
+            rc = pthread_cond_timedwait(&s->cv, &s->mu, &ts);
         s->gathering = 0;
         if (s->prompt)                  /* cut short, or not begun */
             s->prompted++;
@@ -198,9 +200,9 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     }
     if (!PyArg_ParseTupleAndKeywords(args, kw, "Kn|dp", names, &fn, &cap, &gather, &batch))
         return -1;
-    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather < 1.0)) {
+    if (fn == 0 || cap < 1 || !(gather >= 0.0 && gather <= 60.0)) {
         PyErr_SetString(PyExc_ValueError, "Relay needs a publish function, capacity >= 1 and "
-                        "0 <= gather_s < 1");
+                        "0 <= gather_s <= 60");
         return -1;
     }
     relay_state *s = calloc(1, sizeof(relay_state));
@@ -215,12 +217,16 @@ static int Relay_init(Relay *r, PyObject *args, PyObject *kw) {
     s->batch = batch;
     s->burst = 1;
     s->running = 1;
-    pthread_mutex_init(&s->mu, NULL);
     pthread_condattr_t ca;              /* the gather's deadline is on CLOCK_MONOTONIC */
-    pthread_condattr_init(&ca);
-    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
-    pthread_cond_init(&s->cv, &ca);
+    if (pthread_condattr_init(&ca) != 0 || pthread_condattr_setclock(&ca, CLOCK_MONOTONIC) != 0
+        || pthread_cond_init(&s->cv, &ca) != 0) {
+        free(s->ring);
+        free(s);
+        PyErr_SetString(PyExc_OSError, "Relay: no CLOCK_MONOTONIC condition variable");
+        return -1;
+    }
     pthread_condattr_destroy(&ca);
+    pthread_mutex_init(&s->mu, NULL);
     __atomic_add_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
     if (pthread_create(&r->thread, NULL, loop, s) != 0) {
         __atomic_sub_fetch(&live_threads, 1, __ATOMIC_SEQ_CST);
@@ -502,18 +508,20 @@ static PyObject *Relay_put_bundle(Relay *r, PyObject *args) {
 static PyObject *Relay_stats(Relay *r, PyObject *unused) {
     relay_state *s = r->s;
     if (!s)
-        return Py_BuildValue("{sisisisisisdsi}", "sent", 0, "dropped", 0, "limited", 0, "failed", 0,
-                             "queued", 0, "busy_s", 0.0, "prompted", 0);
+        return Py_BuildValue("{sisisisisisdsisi}", "sent", 0, "dropped", 0, "limited", 0,
+                             "failed", 0, "queued", 0, "busy_s", 0.0, "prompted", 0,
+                             "gathering", 0);
     pthread_mutex_lock(&s->mu);
     unsigned long long sent = s->sent, dropped = s->dropped, failed = s->failed;
     unsigned long long limited = s->limited, prompted = s->prompted;
     Py_ssize_t queued = (Py_ssize_t)s->count;
+    int gathering = s->gathering;
     int64_t busy = s->busy_since_ns;
     pthread_mutex_unlock(&s->mu);
     double busy_s = busy ? (double)(now_ns() - busy) / 1e9 : 0.0;
-    return Py_BuildValue("{sKsKsKsKsnsdsK}", "sent", sent, "dropped", dropped, "limited", limited,
-                         "failed", failed, "queued", queued, "busy_s", busy_s,
-                         "prompted", prompted);
+    return Py_BuildValue("{sKsKsKsKsnsdsKsi}", "sent", sent, "dropped", dropped, "limited",
+                         limited, "failed", failed, "queued", queued, "busy_s", busy_s,
+                         "prompted", prompted, "gathering", gathering);
 }
 
 static PyObject *Relay_stop(Relay *r, PyObject *args) {
@@ -594,7 +602,8 @@ static PyMethodDef Relay_methods[] = {
      "once, not after the gather); how many were queued"},
     {"stats", (PyCFunction)Relay_stats, METH_NOARGS,
      "stats(): sent, dropped (queue full, or out of memory), limited (over the rate), failed "
-     "(rcl error), queued, busy_s (current send), prompted (gathers cut short)"},
+     "(rcl error), queued, busy_s (current send), prompted (gathers cut short or skipped for a "
+     "prompt question), gathering (1: in a gather)"},
     {"stop", (PyCFunction)Relay_stop, METH_VARARGS,
      "stop(timeout_s=1.0): send what is queued, end the thread; False when still sending"},
     {NULL, NULL, 0, NULL}

@@ -61,9 +61,9 @@ from biped_sim.ros import bundle, node_support
 CAPACITY = 4096
 #: s the relay waits after a wake-up before it sends, so that a burst goes out together
 #: (one wake-up of a reader's listener per burst); the latency this adds for foreign readers.
-#: Measured beside a slow foreign reader (README "A slow reader"): 10 ms cut the reader's
-#: wake-ups about 3 times against 1 ms. A question a foreign controller answers does not wait
-#: it (:attr:`PublicRelay.prompt`)
+#: Measured beside a slow foreign reader (README "The slow reader, 2026-12-25"): 10 ms cut the
+#: reader's wake-ups about 3 times against 1 ms. A question a foreign controller answers does
+#: not wait for it (:attr:`PublicRelay.prompt`, :class:`ForeignWriters`)
 GATHER_S = 0.01
 #: s an unnamed matched reader of a topic some of the stack's nodes read on both names waits
 #: before it counts as foreign: our own nodes are named well within it (so they never get
@@ -207,7 +207,8 @@ class PublicRelay:
 
     def stats(self) -> dict:
         """sent, dropped (the queue was full, or out of memory), limited (over the rate),
-        failed (rcl refused), queued, busy_s, prompted (gathers a question cut short)."""
+        failed (rcl refused), queued, busy_s, prompted (gathers cut short or skipped for a
+        prompt question), gathering (1: the thread is waiting one out)."""
         return self._thread.stats()
 
     def close(self, timeout: float = CLOSE_TIMEOUT_S) -> Optional[str]:
@@ -229,6 +230,35 @@ class PublicRelay:
                 "to the process's exit")
 
 
+class ForeignWriters:
+    """Does a node other than the stack's relays write on ``sub``'s topic? The simulator asks
+    it of the public ``hip_torque_cmd`` at every step start: such a writer is a foreign
+    controller, which answers the public questions, so the relay then sends them without its
+    gather (:attr:`PublicRelay.prompt`). Our controller's relay writes there too, and may be
+    matched before the graph names it; so the graph is asked when the matched count changed
+    and then while a writer is unnamed, for :data:`NAME_GRACE_S` at most, and only a named
+    writer counts (one missed costs a foreign controller the gather's latency, one too many
+    only the relay's wake-ups)."""
+
+    def __init__(self, node, sub):
+        self.node, self.sub = node, sub
+        self.present = False
+        self._count, self._since, self._settled = -1, 0.0, True
+
+    def refresh(self) -> bool:
+        n = self.sub.get_publisher_count()
+        now = time.monotonic()
+        if n != self._count:
+            self._count, self._since, self._settled = n, now, False
+        if not self._settled:
+            names = [i.node_name for i in self.node.get_publishers_info_by_topic(self.sub.topic_name)]
+            self.present = any(x not in contract.RELAY_NODES | {node_support.UNKNOWN_NODE}
+                               for x in names)
+            self._settled = (node_support.UNKNOWN_NODE not in names and len(names) == n) \
+                or now - self._since > NAME_GRACE_S
+        return self.present
+
+
 class RelayOwner:
     """A node with a public relay (``self.relay``, made last in its ``__init__``): its
     ``destroy_node`` ends the relay first (which sends what it has queued), then the node."""
@@ -237,8 +267,8 @@ class RelayOwner:
 
     def relay_stats(self) -> dict:
         """The final status' counts of the public copies: relay_sent, relay_dropped (the queue
-        was full), relay_limited (over the relay's rate), relay_prompted (questions sent
-        without the gather, for a foreign controller)."""
+        was full), relay_limited (over the relay's rate), relay_prompted (gathers cut short
+        or skipped for a question, while a foreign controller was there)."""
         if self.relay is None:
             return {}
         stats = self.relay.stats()

@@ -46,7 +46,7 @@ from biped_sim.ros.bundle import BUNDLED, Bundle
 from biped_sim.ros.discovery import missing_peers_message
 from biped_sim.ros.cdr_patch import ClockBytes, JointStateBytes
 from biped_sim.ros.markers import WalkerMarkers
-from biped_sim.ros.relay import PublicRelay, RelayOwner
+from biped_sim.ros.relay import ForeignWriters, PublicRelay, RelayOwner
 
 #: the RunSettings fields (the simulator declares all of them, besides contract.SIMULATOR_FIELDS)
 RUN_FIELDS = tuple(s["name"] for s in specs(RunSettings))
@@ -124,8 +124,11 @@ class SimulatorNode(RelayOwner, Node):
             cls, name, callback, node_support.qos(t), event_callbacks=node_support.NO_SUB_EVENTS)
             for t, cls, callback in ((contract.HIP_TORQUE_CMD, JointState, self.torque_callback),
                                      (contract.HEEL_IMPULSE_CMD, Vector3Stamped, self.impulse_callback))
-            for name in (contract.own_name(t), t)]
-        self.torque_subs = self.command_subs[:2]        # hip torques: own name, public name
+            for name in dict.fromkeys((contract.own_name(t), t))]
+        # a foreign controller's hip torques, on the public name
+        self.foreign_commands = ForeignWriters(self, next(
+            s for s in self.command_subs
+            if s.topic_name == self.resolve_topic_name(contract.HIP_TORQUE_CMD)))
         self.diag_sub = self.create_subscription(
             DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics_callback, node_support.qos(contract.DIAGNOSTICS), event_callbacks=node_support.NO_SUB_EVENTS)
         self.tick_timer = self.create_timer(0.01, self.tick_callback,
@@ -323,13 +326,6 @@ class SimulatorNode(RelayOwner, Node):
         return own | (public - contract.RELAY_NODES - {node_support.UNKNOWN_NODE}
                       - {contract.relay_node(n) for n in own})
 
-    def _foreign_commands(self) -> bool:
-        """More writers of hip torques on the public name than our controllers' relays (one per
-        writer on the walk's own name): a foreign controller, which answers the public
-        questions, so the relay sends them without its gather (:attr:`PublicRelay.prompt`)."""
-        own, public = self.torque_subs
-        return public.get_publisher_count() > own.get_publisher_count()
-
     def _publishing_nodes(self, topic: str) -> set[str]:
         return {i.node_name for i in self.get_publishers_info_by_topic(self.resolve_topic_name(topic))}
 
@@ -345,7 +341,7 @@ class SimulatorNode(RelayOwner, Node):
             return
         ns = seq.start_step()            # the state in the step's frame, then published
         self.relay.refresh()             # who reads the public copies, for this step
-        self.relay.prompt = self._foreign_commands()
+        self.relay.prompt = self.foreign_commands.refresh()
         self._pub_clock(ns)
         self._markers(ns, seq.state)
         # the step start last, right before the question: the bundle's last record (_ask)

@@ -7,7 +7,7 @@ the contract before the run starts; then it is SIGKILLed mid-run (one process an
 is slow and comes and goes (subscribes for 3 s, unsubscribes for 3 s, by turns). In
 every case the run walks every step, exits 0 without a traceback, and the bag holds every
 message the run published (the run report's ``published`` against its ``recorded`` and
-against ``biped-walk info BAG --json``). The four runs go concurrently, each on its own
+against ``biped-walk info BAG --json``). The five runs go concurrently, each on its own
 domain id (81, 85-87, 6), paced (``--real-time 50``) so the walk lasts long enough for the reader to
 match it on a loaded machine; the kill waits for a condition (the reader matched
 ``joint_states`` and the bag holds about a third of its final size), never a fixed sleep. A
@@ -38,8 +38,8 @@ KILL_BYTES = 1_000_000       # about a third of the bag (~7.6 kB a step)
 READER_ENV = {"FASTRTPS_DEFAULT_PROFILES_FILE": str(Path(__file__).with_name("udp_loopback_reader.xml")),
               "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT"}
 #: name -> (variant, mode, domain id)
-#: (81, 85-87: the ids of the 80-89 range that no other test uses, so nothing else of the
-#: suite publishes on them)
+#: (81, 85-87: the ids of the 80-89 range that no other test uses, and 6, so nothing else of
+#: the suite publishes on them)
 CASES = {"killed-one-process": ("kill", "one", 81),
          "killed-processes": ("kill", "processes", 85),
          "stalled": ("stall", "one", 86),
@@ -105,4 +105,7 @@ def test_the_toggling_reader_detached_in_the_middle_of_the_walk(results):
     r = results["toggling"]
     assert r.step_ns, _describe(r)
     inside = [kind for kind, t in r.toggles if r.step_ns[0] < t < r.step_ns[-1]]
-    assert "off" in inside, (r.toggles, r.step_ns[0], r.step_ns[-1])
+    # detached, then attached again, both while the walk went on (3 s apart: ~10 s of walk)
+    assert ["off", "on"] in [inside[i:i + 2] for i in range(len(inside))], \
+        (r.toggles, r.step_ns[0], r.step_ns[-1])
+    assert r.reader_received is not None and r.reader_received > 0, _describe(r)

@@ -547,6 +547,8 @@ def test_over_its_rate_the_relay_thins_the_sample_streams_never_a_step_start(tmp
         js = contract.JOINT_STATES
         # 200 steps of about 60 samples: thousands left out at 1 a second
         assert int(final["relay_limited"]) > 200 * 30, final
+        # a foreign reader, our controller: no foreign controller, so no question cut a gather
+        assert int(final["relay_prompted"]) == 0, final
         for t in ours:
             assert _is_subsequence(reader.got[t], want[t]), f"{t}: not a subsequence of the bag's"
         assert reader.got[js], "the reader got no joint_states"

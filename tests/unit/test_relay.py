@@ -120,7 +120,7 @@ def test_a_refused_publish_is_counted_as_failed():
     assert (st["sent"], st["failed"]) == (0, 2), st
 
 
-@pytest.mark.parametrize("args", [(0, 10), (1, 0), (1, 10, -0.1), (1, 10, 1.0)])
+@pytest.mark.parametrize("args", [(0, 10), (1, 0), (1, 10, -0.1), (1, 10, 60.5)])
 def test_bad_construction_is_refused(args):
     with pytest.raises(ValueError, match="publish function, capacity >= 1"):
         _relay.Relay(*args)
@@ -368,32 +368,109 @@ def test_a_public_command_writer_counts_only_for_a_named_foreign_node():
 
 
 @pytest.mark.parametrize("prompt", [True, False])
-def test_a_prompt_question_ends_the_gather_another_bundle_waits_it_out(prompt):
-    """put_bundle(data, question, prompt=True) (a foreign controller waits for the question):
-    the thread sends without waiting out its gather, and counts it (``prompted``); without
-    prompt, or when the last record is not the question, the gather is waited out. Counted, not
-    timed: the thread counts before it sends, and the test waits for the send (a deadline far
-    above the gather either way)."""
+def test_a_prompt_question_lets_the_thread_skip_its_gather(prompt):
+    """put_bundle(data, question, prompt=True) (a foreign controller waits for the question)
+    to an idle thread: it sends without a gather, and counts it (``prompted``); without prompt,
+    or when the last record is not the question, it gathers first. Counted, not timed: the
+    thread counts before it sends, and the test waits until the thread is idle again."""
     from biped_sim.ros import bundle
     t = bundle.BUNDLED
     sink = Sink()
-    r = _relay.Relay(sink.address, 10, 0.5)
+    r = _relay.Relay(sink.address, 10, 0.05)
     r.route(0, 10)
     r.route(1, 20)
     r.put_bundle(_bundle_of([(t[1], b"m"), (t[0], b"q")]), 1, True)     # q is not of index 1
-    _wait_sent(sink, 2)
+    _wait_sent(r, 2)
     assert r.stats()["prompted"] == 0
     r.put_bundle(_bundle_of([(t[1], b"m"), (t[0], b"q")]), 0, prompt)
-    _wait_sent(sink, 3)
+    _wait_sent(r, 4)
     assert r.stats()["prompted"] == int(prompt)
     assert r.stop(10.0) is True
     assert [d for _, d in sink.got] == [b"m", b"q"] * 2
 
 
-def _wait_sent(sink: Sink, n: int, timeout: float = 30.0) -> None:
-    """Until the sink got ``n`` messages (a deadline, far above any gather)."""
+def test_a_prompt_question_ends_a_gather_already_begun():
+    """The thread waits out a gather (60 s here) after a plain bundle; a prompt question queued
+    meanwhile ends it at once: both are sent long before the gather would end (a deadline of
+    20 s; a lost wake-up fails it). A plain question queued meanwhile does not end it."""
+    from biped_sim.ros import bundle
+    t = bundle.BUNDLED
+    sink = Sink()
+    r = _relay.Relay(sink.address, 10, 60.0)
+    r.route(0, 10)
+    r.put_bundle(_bundle_of([(t[0], b"w")]), 0, True)      # sent at once: the thread is idle after
+    _wait_sent(r, 1, timeout=20.0)
+    before = r.stats()["prompted"]          # 1, or 0 if the thread was not idle yet at w
+    r.put_bundle(_bundle_of([(t[0], b"a")]))
+    _wait_for(lambda: r.stats()["gathering"] == 1, "the thread never began its gather")
+    r.put_bundle(_bundle_of([(t[0], b"b")]), 0, False)     # a question, not prompt
+    assert r.stats()["sent"] == 1                           # still gathering: nothing more sent
+    r.put_bundle(_bundle_of([(t[0], b"q")]), 0, True)
+    _wait_sent(r, 4, timeout=20.0)
+    assert r.stats()["prompted"] == before + 1
+    assert r.stop(10.0) is True
+    assert [d for _, d in sink.got] == [b"w", b"a", b"b", b"q"]
+
+
+def test_stop_ends_a_gather_at_once():
+    """stop() during a 60 s gather sends what is queued and returns (a deadline of 20 s)."""
+    sink = Sink()
+    r = _relay.Relay(sink.address, 10, 60.0)
+    r.route(0, 5)
+    r.put_bundle(_bundle_of([(bundle_topic(), b"w")]), 0, True)    # the thread is idle after
+    _wait_sent(r, 1, timeout=20.0)
+    r.put(5, b"x")
+    _wait_for(lambda: r.stats()["gathering"] == 1, "the thread never began its gather")
+    assert r.stop(20.0) is True
+    assert sink.got == [(5, b"w"), (5, b"x")]
+
+
+def bundle_topic() -> str:
+    from biped_sim.ros import bundle
+    return bundle.BUNDLED[0]
+
+
+def _wait_for(cond, what: str, timeout: float = 30.0) -> None:
     import time
     t_end = time.monotonic() + timeout
-    while len(sink.got) < n:
-        assert time.monotonic() < t_end, f"the relay sent {len(sink.got)} of {n} messages"
+    while not cond():
+        assert time.monotonic() < t_end, what
         time.sleep(0.005)
+
+
+def _wait_sent(r, n: int, timeout: float = 30.0) -> None:
+    """Until the relay counted ``n`` messages sent: it counts under its lock, which it holds
+    until it waits again, so the thread is then idle (or gathering)."""
+    _wait_for(lambda: r.stats()["sent"] >= n, f"the relay did not send {n} messages", timeout)
+
+
+def test_a_foreign_controller_is_a_named_writer_none_of_the_stacks_relays(monkeypatch):
+    """ForeignWriters (the public hip torques, at every step start): our controller's relay
+    is none, named or not yet; a named foreign writer is at once, an unnamed one never; the
+    graph is asked when the matched count changed, then while a writer is unnamed, up to the
+    grace."""
+    from types import SimpleNamespace as S
+    from biped_sim.ros import node_support
+    clock, names, asked = [100.0], ["biped_controller_public"], [0]
+    monkeypatch.setattr(relay_mod.time, "monotonic", lambda: clock[0])
+
+    def info(_topic):
+        asked[0] += 1
+        return [S(node_name=x) for x in names]
+    sub = S(get_publisher_count=lambda: len(names), topic_name="/hip_torque_cmd")
+    w = relay_mod.ForeignWriters(S(get_publishers_info_by_topic=info), sub)
+    assert not w.refresh() and not w.refresh()
+    assert asked[0] == 1                                    # settled: not asked again
+    names.append(node_support.UNKNOWN_NODE)                 # a writer the graph cannot name yet
+    assert not w.refresh() and not w.refresh()
+    assert asked[0] == 3                                    # asked again while unnamed
+    clock[0] += relay_mod.NAME_GRACE_S + 0.1
+    assert not w.refresh()                                  # unnamed past the grace: settled
+    assert not w.refresh() and asked[0] == 4
+    names[-1] = "users_controller"
+    names.append("another")                                 # the count changed: asked again
+    assert w.refresh()
+    names[:] = [node_support.UNKNOWN_NODE]                  # our relay, not named yet
+    assert not w.refresh()
+    names[:] = ["biped_controller_public"]                  # now named: asked again, ours
+    assert not w.refresh()
