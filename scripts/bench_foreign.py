@@ -555,14 +555,15 @@ class Bench:
 
 
 def parse_domains(p: argparse.ArgumentParser, text: str) -> list[int]:
-    """``--domains`` (comma-separated ids, each 0-232: ROS 2's range on Linux) as a list, or
-    ``p.error`` (exit 2) naming it."""
+    """``--domains`` (comma-separated ids, each checked as the CLI's ``--domain-id``) as a
+    list, or ``p.error`` (exit 2) naming it."""
+    from biped_sim.app.cli.common import domain_id_type
     try:
-        domains = [int(d) for d in text.split(",") if d]
-    except ValueError:
-        p.error(f"--domains {text!r}: give domain ids 0-232, comma-separated")
-    if not domains or not all(0 <= d <= 232 for d in domains):
-        p.error(f"--domains {text!r}: give domain ids 0-232, comma-separated")
+        domains = [domain_id_type(d) for d in text.split(",") if d]
+    except argparse.ArgumentTypeError as exc:
+        p.error(f"--domains {text!r}: {exc}")
+    if not domains:
+        p.error(f"--domains {text!r}: give domain ids, comma-separated")
     return domains
 
 

@@ -78,6 +78,14 @@ CLOSE_TIMEOUT_S = 1.0
 BURST_S = 0.2
 
 
+def names_settled(names: list[str], matched: int, since: float, now: float) -> bool:
+    """Has the graph told all it will about a topic's matched peers? It names every peer it
+    lists and lists as many as are matched, or :data:`NAME_GRACE_S` passed since the matched
+    count changed (node names come later than the match): until then it is asked again."""
+    return (node_support.UNKNOWN_NODE not in names and len(names) == matched) \
+        or now - since > NAME_GRACE_S
+
+
 def burst_for(rate: int) -> int:
     """The token bucket's size for ``rate`` messages/s (:data:`BURST_S` of it, at least 1)."""
     return max(1, math.ceil(rate * BURST_S))
@@ -169,9 +177,7 @@ class PublicRelay:
                 unknown = names.count(node_support.UNKNOWN_NODE)
                 ours = sum(x in self._ours for x in names)
                 foreign = len(names) - ours - unknown
-                # asked again until the graph names every reader it lists and lists as many
-                # as are matched, or the grace is over
-                settled = (unknown == 0 and len(names) == n) or now - self._since[t] > NAME_GRACE_S
+                settled = names_settled(names, n, self._since[t], now)
                 self._named[t] = (ours, foreign, settled)
             # a matched reader the names do not account for counts after the grace
             live[t] = foreign > 0 or (n > ours + foreign and now - self._since[t] > NAME_GRACE_S)
@@ -254,8 +260,7 @@ class ForeignWriters:
             names = [i.node_name for i in self.node.get_publishers_info_by_topic(self.sub.topic_name)]
             self.present = any(x not in contract.RELAY_NODES | {node_support.UNKNOWN_NODE}
                                for x in names)
-            self._settled = (node_support.UNKNOWN_NODE not in names and len(names) == n) \
-                or now - self._since > NAME_GRACE_S
+            self._settled = names_settled(names, n, self._since, now)
         return self.present
 
 
