@@ -61,10 +61,12 @@ from biped_sim.ros import bundle, node_support
 CAPACITY = 4096
 #: s the relay waits after a wake-up before it sends, so that a burst goes out together
 #: (one wake-up of a reader's listener per burst); the latency this adds for foreign readers.
-#: Measured beside a slow foreign reader (README "The slow reader, 2026-12-25"): 10 ms cut the
-#: reader's wake-ups about 3 times against 1 ms. A question a foreign controller answers does
-#: not wait for it (:attr:`PublicRelay.prompt`, :class:`ForeignWriters`)
-GATHER_S = 0.01
+#: 10 ms cut a slow reader's wake-ups about 3 times, but not measurably its cost to the walk
+#: (README "The slow reader within one walk"), and its bursts beat against the Foxglove
+#: bridge's 100 Hz poll (fewer live frames: a stress run failed test_foxglove's bound), so it
+#: stays 1 ms. A question a foreign controller answers does not wait for it
+#: (:attr:`PublicRelay.prompt`, :class:`ForeignWriters`)
+GATHER_S = 0.001
 #: s an unnamed matched reader of a topic some of the stack's nodes read on both names waits
 #: before it counts as foreign: our own nodes are named well within it (so they never get
 #: copies they drop, and a bag's relay counts stay 0 without a foreign reader); a reader that
